@@ -1,0 +1,66 @@
+# Two commands a newcomer needs: `make repro` and `make test`. Both build .venv from
+# environment.lock first when it is missing or older than the lock.
+SHELL := /bin/bash
+PYTHON ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+UV_VERSION := 0.13.14
+# Where the CPU torch wheel lives (pip's own find-links setting by default).
+FIND_LINKS ?= $(shell $(PYTHON) -m pip config get global.find-links 2>/dev/null)
+UV_FLAGS := $(if $(FIND_LINKS),--find-links $(FIND_LINKS),) --index-strategy unsafe-best-match
+PROFILE ?= default
+PYTEST_ARGS ?=
+
+.PHONY: env lock repro smoke thesis test lint format lab clean-env bench
+
+env: $(STAMP)
+
+$(STAMP): environment.lock pyproject.toml
+	@echo ">> building $(VENV) from environment.lock"
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check "uv==$(UV_VERSION)"
+	$(BIN)/uv pip sync --python $(BIN)/python $(UV_FLAGS) --require-hashes environment.lock
+	$(BIN)/uv pip install --python $(BIN)/python --no-deps -e .
+	$(BIN)/python -m ipykernel install --sys-prefix --name python3 --display-name "Python 3 (payload study)" >/dev/null
+	touch $(STAMP)
+
+# Re-resolve pyproject.toml's ranges into exact pins with hashes (torch pinned to the CPU build).
+lock:
+	test -x $(BIN)/uv || { $(PYTHON) -m venv $(VENV) && $(BIN)/python -m pip install --quiet "uv==$(UV_VERSION)"; }
+	printf 'torch==2.13.0+cpu\n' > .torch-cpu.constraint
+	$(BIN)/uv pip compile pyproject.toml --constraint .torch-cpu.constraint $(UV_FLAGS) \
+	  --python-version 3.11 --python-platform x86_64-manylinux_2_28 --generate-hashes \
+	  --no-header --quiet -o environment.lock
+	rm -f .torch-cpu.constraint
+
+repro: env
+	$(BIN)/python -m lib.profiles run $(PROFILE)
+
+smoke:
+	$(MAKE) repro PROFILE=smoke
+
+thesis:
+	$(MAKE) repro PROFILE=thesis
+
+test: env
+	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/ruff format --check src tests benchmarks
+	$(BIN)/python -m pytest $(PYTEST_ARGS)
+
+lint: env
+	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/ruff format --check src tests benchmarks
+
+format: env
+	$(BIN)/ruff format src tests benchmarks
+	$(BIN)/ruff check --fix src tests benchmarks
+
+lab: env
+	$(BIN)/jupyter lab --ip=127.0.0.1 --no-browser --notebook-dir=.
+
+bench: env
+	$(BIN)/python -m benchmarks.run
+
+clean-env:
+	rm -rf $(VENV)

@@ -1,0 +1,1 @@
+"""Shared library of the adaptive payload estimation study (imported as ``lib``)."""

@@ -1,0 +1,749 @@
+"""The simulated fleet: eight wheel loaders sized after the thesis's Volvo models.
+
+Every figure carries its source and confidence from ``shared/reference/physics.md``
+([H] public source, [M] several sources agree / close proxy, [L] physically consistent
+estimate). The fleet is *sized after* the thesis's models; it is not manufacturer data.
+
+Coordinates are planar (x forward, z up) in the front-frame system: origin at the boom
+pivot, machine level. Boom angles are the angle of the pivot→bucket-pin line above the
+frame's x axis (positive up). Bucket angles use the same rotation sense (+ = roll back).
+
+Design rules (all [L], see each field's ``Source``): the four classes physics.md tabulates
+(L60H, L120H, L220H, L350H) take its bore, rod, boom length, moment arm and masses; the other
+four interpolate them by operating mass. A fleet-wide lift-cylinder shape, scaled per class,
+gives the tabulated level-boom moment arm; the boom CoG and the payload's effective CoG are
+chosen so that the level-boom static head pressures match physics.md's empty / full values;
+the BSS restrictor gives a damping ratio of 0.15 and the tyres a 1.6 Hz body pitch mode.
+``fleet_table()`` and ``sources_table(name)`` list everything with its confidence.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+from typing import Literal
+
+import pandas as pd
+
+Confidence = Literal["H", "M", "L"]
+
+
+@dataclass(frozen=True)
+class Source:
+    """Where a figure comes from and how far to trust it."""
+
+    text: str
+    confidence: Confidence
+
+
+@dataclass(frozen=True)
+class Machine:
+    """One wheel loader model: every figure the simulator and the later stages need (SI)."""
+
+    name: str
+    linkage: Literal["TP", "Z-bar"]
+    operating_mass_kg: float
+    full_scale_load_kg: float  # static tipping load at full turn = full scale of the metrics
+    rated_payload_kg: float  # ISO 14397-1: 50 % of the full-turn static tipping load
+    # boom (lumped with the tilt links, as physics.md's "boom + links")
+    boom_length_m: float  # pivot -> bucket pin
+    boom_mass_kg: float
+    boom_cog_along_m: float  # CoG distance from the pivot along the pivot->pin line
+    boom_cog_normal_m: float  # CoG offset normal to that line (+ = above it)
+    boom_inertia_cog_kgm2: float  # about the boom's own CoG
+    boom_angle_min_rad: float
+    boom_angle_max_rad: float
+    # bucket and payload, in the bucket frame: origin at the bucket pin, axes aligned with
+    # the frame's axes when the bucket angle is zero (bucket floor level, carry position)
+    bucket_mass_kg: float
+    bucket_cog_m: tuple[float, float]
+    bucket_inertia_cog_kgm2: float
+    bucket_capacity_m3: float
+    payload_cog_m: tuple[float, float]  # CoG of an evenly spread (heaped) load
+    payload_cog_spread_m: float  # how far a front/back-loaded distribution moves the CoG along x
+    tilt_levelling_gain: float  # d(bucket angle)/d(boom angle) with the tilt cylinder locked
+    # lift cylinders
+    n_lift_cylinders: int
+    lift_bore_m: float
+    lift_rod_m: float
+    lift_frame_mount_m: tuple[float, float]  # (x, z) in frame coordinates
+    lift_boom_mount_m: tuple[float, float]  # (along, normal) in boom coordinates
+    lift_retracted_length_m: float  # pin-to-pin
+    lift_stroke_m: float
+    hose_length_m: float
+    hose_inner_diameter_m: float
+    # hydraulics
+    pump_flow_max_m3_s: float  # at high idle
+    relief_pressure_pa: float  # boom-raise port relief
+    bss_gas_volume_m3: float  # gas volume at the loaded operating point
+    bss_precharge_pa: float
+    bss_restrictor_coeff_pa_s2_m6: float  # restrictor dp = k * Q * |Q|
+    low_idle_rpm: float
+    high_idle_rpm: float
+    # chassis (pitch and heave on the tyres; no axle suspension)
+    wheelbase_m: float
+    front_axle_x_m: float  # from the boom pivot (negative = behind it)
+    machine_cog_x_m: float  # machine without the lift linkage, bucket and payload
+    machine_cog_z_m: float
+    machine_pitch_inertia_kgm2: float  # about its own CoG
+    front_tyre_stiffness_n_m: float  # both front tyres together
+    rear_tyre_stiffness_n_m: float
+    tyre_damping_ratio: float
+    sources: dict[str, Source] = field(default_factory=dict, compare=False, repr=False)
+
+    @property
+    def lift_head_area_m2(self) -> float:
+        """Piston area of one lift cylinder (head side)."""
+        import math
+
+        return math.pi * self.lift_bore_m**2 / 4.0
+
+    @property
+    def lift_rod_area_m2(self) -> float:
+        """Annulus area of one lift cylinder (rod side)."""
+        import math
+
+        return math.pi * (self.lift_bore_m**2 - self.lift_rod_m**2) / 4.0
+
+
+# --------------------------------------------------------------------------------------
+# Design of the fleet
+# --------------------------------------------------------------------------------------
+
+GRAVITY_M_S2 = 9.81
+GAS_POLYTROPIC_EXPONENT = 1.4  # physics.md: n ~ 1.4 for oscillation
+BSS_DESIGN_DAMPING_RATIO = 0.15  # physics.md: 0.1-0.2, several visible cycles
+BSS_DESIGN_AMPLITUDE_RAD = math.radians(1.0)  # restrictor linearised at a +-1 deg oscillation
+ROD_PRESSURE_DESIGN_PA = 0.15e6  # mid of physics.md's "rod side at tank ~0.3 MPa or 0"
+BOOM_ANGLE_MIN_RAD = math.radians(-45.0)
+BOOM_ANGLE_MAX_RAD = math.radians(45.0)
+FULL_PRESSURE_DESIGN_FACTOR = 1.05  # rated-payload head pressure target vs physics.md
+PITCH_FREQUENCY_DESIGN_HZ = 1.6  # physics.md: body pitch on the tyres ~1.2-2 Hz
+
+# Lift-cylinder geometry shared by the whole fleet, in units of the level-boom moment arm r0.
+# Found by a small grid search: r stays within 0.71..1.0 r0 over -45..+45 deg and the
+# retracted pin-to-pin length exceeds the stroke by ~0.75 r0 (room for piston, gland, eyes).
+_LIFT_BOOM_MOUNT_ALONG_PER_ARM = 2.95
+_LIFT_FRAME_MOUNT_RADIUS_PER_ARM = 1.0
+_LIFT_FRAME_MOUNT_ANGLE_RAD = math.radians(-76.0)  # below and slightly ahead of the pivot
+
+
+@dataclass(frozen=True)
+class _ClassAnchor:
+    """One row of physics.md's linkage table (the four tabulated size classes)."""
+
+    operating_mass_kg: float
+    lift_bore_m: float
+    lift_rod_m: float
+    boom_length_m: float
+    moment_arm_m: float
+    bucket_mass_kg: float
+    boom_mass_kg: float
+    head_pressure_empty_pa: float
+    head_pressure_full_pa: float
+    bss_gas_volume_m3: float
+
+
+_ANCHORS: dict[str, _ClassAnchor] = {
+    "L60H": _ClassAnchor(11_500, 0.130, 0.070, 2.4, 0.45, 1_000, 1_500, 3.3e6, 9.8e6, 2.9e-3),
+    "L120H": _ClassAnchor(20_000, 0.160, 0.090, 2.9, 0.55, 1_900, 2_800, 4.1e6, 11.5e6, 4.4e-3),
+    "L220H": _ClassAnchor(32_000, 0.200, 0.100, 3.3, 0.65, 3_000, 4_500, 4.0e6, 11.5e6, 7.0e-3),
+    "L350H": _ClassAnchor(50_000, 0.240, 0.120, 3.6, 0.75, 5_500, 7_500, 4.6e6, 11.1e6, 11.0e-3),
+}
+
+# model: (operating mass kg, full-turn static tipping load kg, linkage) -- physics.md fleet table
+_FLEET_TABLE: dict[str, tuple[float, float, str]] = {
+    "L60H": (11_500, 7_600, "TP"),
+    "L90H": (15_000, 10_200, "TP"),
+    "L120H": (20_000, 12_500, "TP"),
+    "L150H": (25_000, 15_300, "Z-bar"),
+    "L180H": (28_000, 17_800, "Z-bar"),
+    "L220H": (32_000, 20_300, "Z-bar"),
+    "L260H": (35_000, 22_500, "Z-bar"),
+    "L350H": (50_000, 30_500, "Z-bar"),
+}
+
+_TABLE = "physics.md linkage table"
+
+
+def _interpolate_anchor(
+    name: str, operating_mass_kg: float
+) -> tuple[_ClassAnchor, str, tuple[str, str, float] | None]:
+    """The physics.md class row for a model; interpolated by operating mass if untabulated.
+
+    Returns the row, a source text, and (lower class, upper class, weight) when interpolated.
+    """
+    if name in _ANCHORS:
+        return _ANCHORS[name], f"{_TABLE}, {name} row", None
+    names = list(_ANCHORS)
+    masses = [_ANCHORS[n].operating_mass_kg for n in names]
+    upper = next(i for i, m in enumerate(masses) if m > operating_mass_kg)
+    lo, hi = _ANCHORS[names[upper - 1]], _ANCHORS[names[upper]]
+    w = (operating_mass_kg - lo.operating_mass_kg) / (hi.operating_mass_kg - lo.operating_mass_kg)
+
+    def lerp(a: float, b: float) -> float:
+        return a + w * (b - a)
+
+    def rnd(x: float, step: float) -> float:
+        return round(round(x / step) * step, 6)
+
+    anchor = _ClassAnchor(
+        operating_mass_kg=operating_mass_kg,
+        lift_bore_m=rnd(lerp(lo.lift_bore_m, hi.lift_bore_m), 0.005),
+        lift_rod_m=rnd(lerp(lo.lift_rod_m, hi.lift_rod_m), 0.005),
+        boom_length_m=rnd(lerp(lo.boom_length_m, hi.boom_length_m), 0.05),
+        moment_arm_m=rnd(lerp(lo.moment_arm_m, hi.moment_arm_m), 0.01),
+        bucket_mass_kg=rnd(lerp(lo.bucket_mass_kg, hi.bucket_mass_kg), 50),
+        boom_mass_kg=rnd(lerp(lo.boom_mass_kg, hi.boom_mass_kg), 50),
+        head_pressure_empty_pa=lerp(lo.head_pressure_empty_pa, hi.head_pressure_empty_pa),
+        head_pressure_full_pa=lerp(lo.head_pressure_full_pa, hi.head_pressure_full_pa),
+        bss_gas_volume_m3=rnd(lerp(lo.bss_gas_volume_m3, hi.bss_gas_volume_m3), 1e-4),
+    )
+    how = (
+        f"{_TABLE}: interpolated by operating mass between {names[upper - 1]} and "
+        f"{names[upper]} (w={w:.2f}), rounded"
+    )
+    return anchor, how, (names[upper - 1], names[upper], w)
+
+
+def _lift_geometry(moment_arm_m: float) -> tuple[tuple[float, float], tuple[float, float]]:
+    """Frame and boom mounts of the lift cylinder for a given level-boom moment arm."""
+    # scale the normalised shape so that the level-boom arm is exactly moment_arm_m
+    frame = (
+        _LIFT_FRAME_MOUNT_RADIUS_PER_ARM * math.cos(_LIFT_FRAME_MOUNT_ANGLE_RAD),
+        _LIFT_FRAME_MOUNT_RADIUS_PER_ARM * math.sin(_LIFT_FRAME_MOUNT_ANGLE_RAD),
+    )
+    boom = (_LIFT_BOOM_MOUNT_ALONG_PER_ARM, 0.0)
+    unit_arm = _moment_arm(frame, boom, 0.0)
+    scale = moment_arm_m / unit_arm
+    return (
+        (round(frame[0] * scale, 4), round(frame[1] * scale, 4)),
+        (round(boom[0] * scale, 4), round(boom[1] * scale, 4)),
+    )
+
+
+def _boom_to_frame(point: tuple[float, float], boom_angle_rad: float) -> tuple[float, float]:
+    """A point given as (along, normal) in boom coordinates, in frame coordinates."""
+    c, s = math.cos(boom_angle_rad), math.sin(boom_angle_rad)
+    return (point[0] * c - point[1] * s, point[0] * s + point[1] * c)
+
+
+def _moment_arm(
+    frame_mount: tuple[float, float], boom_mount: tuple[float, float], boom_angle_rad: float
+) -> float:
+    """Lever of a pushing cylinder about the pivot (+ = extending raises the boom)."""
+    bx, bz = _boom_to_frame(boom_mount, boom_angle_rad)
+    fx, fz = frame_mount
+    length = math.hypot(bx - fx, bz - fz)
+    return (fx * bz - fz * bx) / length
+
+
+def _cylinder_length(
+    frame_mount: tuple[float, float], boom_mount: tuple[float, float], boom_angle_rad: float
+) -> float:
+    """Pin-to-pin length of the lift cylinder at a boom angle."""
+    bx, bz = _boom_to_frame(boom_mount, boom_angle_rad)
+    return math.hypot(bx - frame_mount[0], bz - frame_mount[1])
+
+
+def _build_machine(name: str) -> Machine:
+    """Derive every figure of one model from physics.md's tables and the documented rules."""
+    operating_mass_kg, full_scale_kg, linkage = _FLEET_TABLE[name]
+    a, how, between = _interpolate_anchor(name, operating_mass_kg)
+    src: dict[str, Source] = {}
+    ref120 = _ANCHORS["L120H"]
+    size = a.boom_length_m / ref120.boom_length_m  # linear size relative to the L120H class
+
+    def put(field_name: str, text: str, confidence: Confidence) -> None:
+        src[field_name] = Source(text, confidence)
+
+    put("name", "thesis: one of the eight Volvo models in the data set", "H")
+    put("linkage", "physics.md: Volvo uses TP on L60-L120, Z-bar on the large machines [H]", "H")
+    put("operating_mass_kg", "physics.md fleet table, approximate operating weight", "M")
+    if name == "L120H":
+        put("full_scale_load_kg", "thesis: 1 % of full scale = +-125 kg on the L120H", "H")
+        put("rated_payload_kg", "ISO 14397-1: 50 % of full-turn static tipping load [H]", "H")
+    else:
+        put(
+            "full_scale_load_kg",
+            "physics.md fleet table [L]: Volvo's model number tracks the turning lifting load",
+            "L",
+        )
+        put("rated_payload_kg", "50 % of the [L] full-turn tipping load (ISO 14397-1 rule)", "L")
+    rated_payload_kg = 0.5 * full_scale_kg
+
+    n_cyl = 2
+    put("n_lift_cylinders", "physics.md linkage table: 2 lift cylinders", "M")
+    put("lift_bore_m", f"L: {how}", "L")
+    put("lift_rod_m", f"L: {how}", "L")
+    put("boom_length_m", f"L: {how} (pivot -> bucket pin)", "L")
+    put("boom_mass_kg", f"L: {how} (boom + links)", "L")
+    put("bucket_mass_kg", f"L: {how}", "L")
+
+    head_area_m2 = n_cyl * math.pi * a.lift_bore_m**2 / 4.0
+    rod_area_m2 = n_cyl * math.pi * (a.lift_bore_m**2 - a.lift_rod_m**2) / 4.0
+
+    # net cylinder moment at level boom that a given head pressure holds (design rod pressure)
+    def holding_moment_nm(head_pa: float) -> float:
+        return (head_pa * head_area_m2 - ROD_PRESSURE_DESIGN_PA * rod_area_m2) * a.moment_arm_m
+
+    # lift cylinder geometry
+    frame_mount, boom_mount = _lift_geometry(a.moment_arm_m)
+    retracted = _cylinder_length(frame_mount, boom_mount, BOOM_ANGLE_MIN_RAD)
+    extended = _cylinder_length(frame_mount, boom_mount, BOOM_ANGLE_MAX_RAD)
+    geo = (
+        f"L: fleet-wide lift geometry scaled so the level-boom moment arm is "
+        f"{a.moment_arm_m:.2f} m ({how}); arm stays >= 0.7 of it over -45..+45 deg"
+    )
+    put("lift_frame_mount_m", geo, "L")
+    put("lift_boom_mount_m", geo, "L")
+    put("lift_retracted_length_m", "L: pin-to-pin length at the lower boom stop (geometry)", "L")
+    put("lift_stroke_m", "L: length change lower -> upper boom stop (geometry)", "L")
+    put("boom_angle_min_rad", "L: -45 deg, lower stop (bucket on the ground), typical range", "L")
+    put("boom_angle_max_rad", "L: +45 deg, upper stop, typical ~90 deg total boom travel", "L")
+
+    # bucket and payload (bucket frame: origin at the pin, bucket floor level)
+    bucket_cog = (round(0.12 * a.boom_length_m, 3), round(-0.05 * a.boom_length_m, 3))
+    put(
+        "bucket_cog_m",
+        "L: 0.12 L ahead of and 0.05 L below the pin (heavy back wall and pin bosses near the pin)",
+        "L",
+    )
+    bucket_k_m = 0.30 * size
+    bucket_inertia = round(a.bucket_mass_kg * bucket_k_m**2, 0)
+    put("bucket_inertia_cog_kgm2", "L: radius of gyration 0.30 m x size (shell ~1.3 m deep)", "L")
+    density_t_m3, fill_factor = 1.7, 1.0
+    capacity_m3 = round(rated_payload_kg / (1_000 * density_t_m3 * fill_factor), 1)
+    put(
+        "bucket_capacity_m3",
+        "L: rated payload / (1.7 t/m3 gravel x fill factor 1.0), physics.md 1.5-1.9 t/m3, 0.75-1.1",
+        "L",
+    )
+
+    # boom CoG along the pivot->pin line from the empty-bucket static head pressure
+    # (tabulated classes); untabulated models interpolate the neighbours' CoG / L instead,
+    # so that rounding of bore and length cannot push the CoG to an odd place
+    bucket_lever_m = a.boom_length_m + bucket_cog[0]
+    if between is None:
+        empty_moment_kgm = holding_moment_nm(a.head_pressure_empty_pa) / GRAVITY_M_S2
+        boom_cog_along = round(
+            (empty_moment_kgm - a.bucket_mass_kg * bucket_lever_m) / a.boom_mass_kg, 3
+        )
+        put(
+            "boom_cog_along_m",
+            "L: chosen so the empty-bucket level-boom head pressure is physics.md's value "
+            "(rod side 0.15 MPa); not at mid-length",
+            "L",
+        )
+    else:
+        lo, hi, w = between
+        frac_lo = FLEET_DESIGN[lo].boom_cog_along_m / FLEET_DESIGN[lo].boom_length_m
+        frac_hi = FLEET_DESIGN[hi].boom_cog_along_m / FLEET_DESIGN[hi].boom_length_m
+        boom_cog_along = round((frac_lo + w * (frac_hi - frac_lo)) * a.boom_length_m, 3)
+        put(
+            "boom_cog_along_m",
+            f"L: CoG/L interpolated between {lo} and {hi} (there chosen to match physics.md's "
+            "empty-bucket head pressure); not at mid-length",
+            "L",
+        )
+    boom_cog_normal = round(0.08 * a.boom_length_m, 3)
+    put("boom_cog_normal_m", "L: 0.08 L above the pivot-pin line (curved boom, cross tube)", "L")
+    boom_k_m = 0.46 * a.boom_length_m
+    boom_inertia = round(a.boom_mass_kg * boom_k_m**2, -1)
+    put(
+        "boom_inertia_cog_kgm2",
+        "L: radius of gyration 0.46 L, from the Chrono model (994 kg, 1919 kg m2: k = 1.39 m "
+        "on a ~3 m boom [M]); a uniform rod would give 0.29 L",
+        "L",
+    )
+
+    # payload effective CoG from the rated-payload static head pressure (tabulated classes,
+    # target +5 % of physics.md's value: upper half of the band keeps the CoG near the pin)
+    pay_text = (
+        "L: effective heaped-load CoG; the tilt linkage reacts part of the load moment to the "
+        "frame (physics.md, US5067572), so the lift cylinders see a CoG close to (even behind) "
+        "the pin; z = 0.10 L (heap). x "
+    )
+    if between is None:
+        empty_moment_kgm = holding_moment_nm(a.head_pressure_empty_pa) / GRAVITY_M_S2
+        full_target_pa = FULL_PRESSURE_DESIGN_FACTOR * a.head_pressure_full_pa
+        full_moment_kgm = holding_moment_nm(full_target_pa) / GRAVITY_M_S2
+        payload_lever_m = (full_moment_kgm - empty_moment_kgm) / rated_payload_kg
+        pay_text += "chosen so the rated-payload head pressure is physics.md's value +5 %"
+    else:
+        lo, hi, w = between
+        frac_lo = 1.0 + FLEET_DESIGN[lo].payload_cog_m[0] / FLEET_DESIGN[lo].boom_length_m
+        frac_hi = 1.0 + FLEET_DESIGN[hi].payload_cog_m[0] / FLEET_DESIGN[hi].boom_length_m
+        payload_lever_m = (frac_lo + w * (frac_hi - frac_lo)) * a.boom_length_m
+        pay_text += f"lever / L interpolated between {lo} and {hi}"
+    payload_cog = (round(payload_lever_m - a.boom_length_m, 3), round(0.10 * a.boom_length_m, 3))
+    put("payload_cog_m", pay_text, "L")
+    spread = round(0.07 * a.boom_length_m, 3)
+    put(
+        "payload_cog_spread_m",
+        "L: +-0.07 L (~0.2 m on L120H) for material at the cutting edge / back wall, "
+        "~+-5 % of the payload's head pressure",
+        "L",
+    )
+    if linkage == "TP":
+        gain = 0.02
+        put(
+            "tilt_levelling_gain",
+            "L: TP linkage gives near-parallel lift (physics.md: payload CoG nearly constant "
+            "over boom angle); small residual 0.02",
+            "L",
+        )
+    else:
+        gain = 0.20
+        put(
+            "tilt_levelling_gain",
+            "L: Z-bar with frame-mounted tilt cylinder only partly compensates the boom "
+            "rotation: locked, the bucket rolls back by ~0.2 of the boom rotation "
+            "(+ = rollback, same sense as the boom angle); physics.md: CoG not constant",
+            "L",
+        )
+
+    # hoses
+    hose_length = round(3.0 * size, 2)
+    hose_id = round(0.0254 * (a.lift_bore_m / ref120.lift_bore_m), 4)
+    put("hose_length_m", "L: physics.md's 3 m sensor hose on the L120H class, x size", "L")
+    put("hose_inner_diameter_m", "L: 1 inch on the L120H class (physics.md), x bore ratio", "L")
+
+    # hydraulics
+    mass_ratio = operating_mass_kg / ref120.operating_mass_kg
+    if name == "L120H":
+        put("pump_flow_max_m3_s", "physics.md: ~255 L/min load-sensing pump, L120 class [H]", "H")
+    else:
+        put(
+            "pump_flow_max_m3_s",
+            "L: 255 L/min (L120 class, physics.md [H]) x operating-mass ratio",
+            "L",
+        )
+    pump_flow = round(255.0 * mass_ratio, 0) / 60_000.0
+    put("relief_pressure_pa", "physics.md: boom-raise port relief up to ~34 MPa [H]", "H")
+    if operating_mass_kg < 18_000:
+        low_idle, high_idle = 750.0, 2_000.0
+    elif operating_mass_kg < 30_000:
+        low_idle, high_idle = 700.0, 1_900.0
+    else:
+        low_idle, high_idle = 700.0, 1_800.0
+    put("low_idle_rpm", "L: physics.md ~700 rpm; small machines a little higher", "L")
+    put("high_idle_rpm", "L: physics.md ~1800-2000 rpm; larger engines run slower", "L")
+
+    # boom suspension: gas at the rated-payload operating point, precharge below empty
+    put(
+        "bss_gas_volume_m3",
+        f"L: physics.md gives 2.9/4.4/7/11 L for a 1.25 s period; {how}",
+        "L",
+    )
+    precharge = round(0.75 * a.head_pressure_empty_pa, -4)
+    put("bss_precharge_pa", "L: 0.75 x empty-bucket static head pressure (active when empty)", "L")
+
+    # chassis
+    wheelbase = round(3.2 * size, 2)
+    put("wheelbase_m", "L: 3.2 m on the L120H class (typical 20 t loader), x size", "L")
+    front_axle_x = round(0.28 * a.boom_length_m, 3)
+    put("front_axle_x_m", "L: front axle 0.28 L ahead of the boom pivot (tower behind wheels)", "L")
+    machine_cog_z = round(-0.35 * a.boom_length_m, 3)
+    put("machine_cog_z_m", "L: 0.35 L below the boom pivot (~1.2 m above ground on L120H)", "L")
+    body_mass = operating_mass_kg - a.boom_mass_kg - a.bucket_mass_kg
+    # body CoG from the straight-ahead tipping load = 1.15 x full-turn (articulation ~13 % loss)
+    straight_tipping_kg = 1.15 * full_scale_kg
+    tipping_moment_kgm = (
+        straight_tipping_kg * (payload_lever_m - front_axle_x)
+        + a.boom_mass_kg * (boom_cog_along - front_axle_x)
+        + a.bucket_mass_kg * (bucket_lever_m - front_axle_x)
+    )
+    machine_cog_x = round(front_axle_x - tipping_moment_kgm / body_mass, 3)
+    put(
+        "machine_cog_x_m",
+        "L: chosen so the straight-ahead static tipping load about the front axle (boom "
+        "level) is 1.15 x the full-turn value",
+        "L",
+    )
+    pitch_k_m = 0.55 * wheelbase
+    machine_pitch_inertia = round(body_mass * pitch_k_m**2, -2)
+    put(
+        "machine_pitch_inertia_kgm2",
+        "L: radius of gyration 0.55 x wheelbase (engine, counterweight)",
+        "L",
+    )
+    tyre_damping = 0.08
+    put("tyre_damping_ratio", "L: 0.08, typical of large pneumatic tyres (5-10 %)", "L")
+
+    lift_rod_m = a.lift_rod_m
+    machine = Machine(
+        name=name,
+        linkage=linkage,  # type: ignore[arg-type]
+        operating_mass_kg=float(operating_mass_kg),
+        full_scale_load_kg=float(full_scale_kg),
+        rated_payload_kg=float(rated_payload_kg),
+        boom_length_m=a.boom_length_m,
+        boom_mass_kg=float(a.boom_mass_kg),
+        boom_cog_along_m=boom_cog_along,
+        boom_cog_normal_m=boom_cog_normal,
+        boom_inertia_cog_kgm2=float(boom_inertia),
+        boom_angle_min_rad=BOOM_ANGLE_MIN_RAD,
+        boom_angle_max_rad=BOOM_ANGLE_MAX_RAD,
+        bucket_mass_kg=float(a.bucket_mass_kg),
+        bucket_cog_m=bucket_cog,
+        bucket_inertia_cog_kgm2=float(bucket_inertia),
+        bucket_capacity_m3=capacity_m3,
+        payload_cog_m=payload_cog,
+        payload_cog_spread_m=spread,
+        tilt_levelling_gain=gain,
+        n_lift_cylinders=n_cyl,
+        lift_bore_m=a.lift_bore_m,
+        lift_rod_m=lift_rod_m,
+        lift_frame_mount_m=frame_mount,
+        lift_boom_mount_m=boom_mount,
+        lift_retracted_length_m=round(retracted, 4),
+        lift_stroke_m=round(extended - retracted, 4),
+        hose_length_m=hose_length,
+        hose_inner_diameter_m=hose_id,
+        pump_flow_max_m3_s=pump_flow,
+        relief_pressure_pa=34.0e6,
+        bss_gas_volume_m3=a.bss_gas_volume_m3,
+        bss_precharge_pa=precharge,
+        bss_restrictor_coeff_pa_s2_m6=1.0,  # replaced below once the inertia is known
+        low_idle_rpm=low_idle,
+        high_idle_rpm=high_idle,
+        wheelbase_m=wheelbase,
+        front_axle_x_m=front_axle_x,
+        machine_cog_x_m=machine_cog_x,
+        machine_cog_z_m=machine_cog_z,
+        machine_pitch_inertia_kgm2=float(machine_pitch_inertia),
+        front_tyre_stiffness_n_m=1.0,  # replaced below
+        rear_tyre_stiffness_n_m=1.0,
+        tyre_damping_ratio=tyre_damping,
+        sources=src,
+    )
+
+    # restrictor: damping ratio 0.15 at a +-1 deg oscillation with the rated payload
+    stiffness, inertia = _bss_stiffness_and_inertia(machine, rated_payload_kg)
+    omega = math.sqrt(stiffness / inertia)
+    damping_nms = 2.0 * BSS_DESIGN_DAMPING_RATIO * math.sqrt(stiffness * inertia)
+    displacement_m3_rad = head_area_m2 * a.moment_arm_m
+    linear_resistance = damping_nms / displacement_m3_rad**2
+    flow_amplitude = displacement_m3_rad * omega * BSS_DESIGN_AMPLITUDE_RAD
+    # describing function of dp = k Q|Q|: equivalent linear R = 8/(3 pi) k Q_amp
+    restrictor = float(f"{linear_resistance * 3.0 * math.pi / (8.0 * flow_amplitude):.3g}")
+    put(
+        "bss_restrictor_coeff_pa_s2_m6",
+        "L: damping ratio 0.15 (physics.md 0.1-0.2) at a +-1 deg boom oscillation with the "
+        "rated payload, k Q|Q| linearised by its describing function",
+        "L",
+    )
+    # tyres: equal front/rear stiffness giving the design pitch frequency at rated payload
+    unit = replace(machine, front_tyre_stiffness_n_m=1.0, rear_tyre_stiffness_n_m=1.0)
+    unit_freq = body_pitch_frequency_hz(unit, rated_payload_kg)
+    tyre_k = float(f"{(PITCH_FREQUENCY_DESIGN_HZ / unit_freq) ** 2:.3g}")
+    tyre_text = (
+        "L: both tyres of the axle; same tyre size front and rear, stiffness chosen so the "
+        f"body pitch frequency on the tyres is {PITCH_FREQUENCY_DESIGN_HZ} Hz at rated payload "
+        "(physics.md 1.2-2 Hz)"
+    )
+    put("front_tyre_stiffness_n_m", tyre_text, "L")
+    put("rear_tyre_stiffness_n_m", tyre_text, "L")
+    return replace(
+        machine,
+        bss_restrictor_coeff_pa_s2_m6=restrictor,
+        front_tyre_stiffness_n_m=tyre_k,
+        rear_tyre_stiffness_n_m=tyre_k,
+        sources=src,
+    )
+
+
+# --------------------------------------------------------------------------------------
+# Independent statics and small-signal estimates (used to design and to check the fleet)
+# --------------------------------------------------------------------------------------
+
+
+def lift_moment_arm_m(machine: Machine, boom_angle_rad: float) -> float:
+    """Lever of the lift-cylinder force about the boom pivot (+ = pushing raises the boom)."""
+    return _moment_arm(machine.lift_frame_mount_m, machine.lift_boom_mount_m, boom_angle_rad)
+
+
+def lift_cylinder_length_m(machine: Machine, boom_angle_rad: float) -> float:
+    """Pin-to-pin length of a lift cylinder at a boom angle (frame-mount to boom-mount)."""
+    return _cylinder_length(machine.lift_frame_mount_m, machine.lift_boom_mount_m, boom_angle_rad)
+
+
+def _level_boom_points(machine: Machine) -> dict[str, tuple[float, float]]:
+    """Frame coordinates of the boom, bucket and heaped-payload CoGs at level boom, bucket 0."""
+    pin_x = machine.boom_length_m
+    return {
+        "boom": (machine.boom_cog_along_m, machine.boom_cog_normal_m),
+        "bucket": (pin_x + machine.bucket_cog_m[0], machine.bucket_cog_m[1]),
+        "payload": (pin_x + machine.payload_cog_m[0], machine.payload_cog_m[1]),
+    }
+
+
+def level_boom_static_head_pressure_pa(
+    machine: Machine, payload_kg: float, rod_pressure_pa: float = 0.0
+) -> float:
+    """Head-side pressure holding the boom level at rest: moment balance about the pivot.
+
+    Gravity moment of boom (+links), bucket and a heaped payload at bucket angle 0 equals the
+    net force of all lift cylinders, (p_head A_head - p_rod A_rod) n, times the level-boom arm.
+    No friction, no tilt-cylinder force beyond what the effective payload CoG already folds in.
+    """
+    if payload_kg < 0:
+        raise ValueError(f"payload_kg must be >= 0, got {payload_kg}")
+    pts = _level_boom_points(machine)
+    gravity_moment_nm = GRAVITY_M_S2 * (
+        machine.boom_mass_kg * pts["boom"][0]
+        + machine.bucket_mass_kg * pts["bucket"][0]
+        + payload_kg * pts["payload"][0]
+    )
+    force_n = gravity_moment_nm / lift_moment_arm_m(machine, 0.0)
+    n = machine.n_lift_cylinders
+    return (force_n + n * rod_pressure_pa * machine.lift_rod_area_m2) / (
+        n * machine.lift_head_area_m2
+    )
+
+
+def boom_inertia_about_pivot_kgm2(machine: Machine, payload_kg: float) -> float:
+    """Rotational inertia of boom, bucket and payload (point mass) about the pivot, level boom."""
+    pts = _level_boom_points(machine)
+
+    def sq(p: tuple[float, float]) -> float:
+        return p[0] ** 2 + p[1] ** 2
+
+    return (
+        machine.boom_inertia_cog_kgm2
+        + machine.boom_mass_kg * sq(pts["boom"])
+        + machine.bucket_inertia_cog_kgm2
+        + machine.bucket_mass_kg * sq(pts["bucket"])
+        + payload_kg * sq(pts["payload"])
+    )
+
+
+def _bss_stiffness_and_inertia(machine: Machine, payload_kg: float) -> tuple[float, float]:
+    """Gas-spring rotational stiffness (N m/rad) and boom inertia (kg m2) at level boom."""
+    head_pa = level_boom_static_head_pressure_pa(machine, payload_kg)
+    if head_pa <= machine.bss_precharge_pa:
+        raise ValueError(
+            f"{machine.name}: static head pressure {head_pa / 1e6:.2f} MPa is below the BSS "
+            f"precharge {machine.bss_precharge_pa / 1e6:.2f} MPa: the accumulator is bottomed"
+        )
+    # fixed gas charge, slow (isothermal) equalisation from the rated-payload operating point
+    rated_head_pa = level_boom_static_head_pressure_pa(machine, machine.rated_payload_kg)
+    gas_volume_m3 = machine.bss_gas_volume_m3 * rated_head_pa / head_pa
+    area_m2 = machine.n_lift_cylinders * machine.lift_head_area_m2
+    arm_m = lift_moment_arm_m(machine, 0.0)
+    stiffness = GAS_POLYTROPIC_EXPONENT * head_pa * area_m2**2 * arm_m**2 / gas_volume_m3
+    return stiffness, boom_inertia_about_pivot_kgm2(machine, payload_kg)
+
+
+def bss_period_estimate_s(machine: Machine, payload_kg: float) -> float:
+    """Undamped boom-on-accumulator period, physics.md's K = n p A^2 r^2 / V and w^2 = K / J.
+
+    p is the level-boom static head pressure (rod side vented), A the total head area, r the
+    level-boom arm, V the gas volume at p (fixed charge), J the boom+bucket+payload inertia.
+    """
+    stiffness, inertia = _bss_stiffness_and_inertia(machine, payload_kg)
+    return 2.0 * math.pi / math.sqrt(stiffness / inertia)
+
+
+def body_pitch_frequency_hz(machine: Machine, payload_kg: float) -> float:
+    """Uncoupled pitch frequency of the whole machine on its tyres (boom level and locked).
+
+    Pitch about the combined CoG: stiffness k_f a^2 + k_r b^2 with a, b the horizontal
+    distances from the combined CoG to the axles; inertia of body, linkage, bucket and payload.
+    """
+    body_mass = machine.operating_mass_kg - machine.boom_mass_kg - machine.bucket_mass_kg
+    pts = _level_boom_points(machine)
+    parts = [
+        (
+            body_mass,
+            (machine.machine_cog_x_m, machine.machine_cog_z_m),
+            machine.machine_pitch_inertia_kgm2,
+        ),
+        (machine.boom_mass_kg, pts["boom"], machine.boom_inertia_cog_kgm2),
+        (machine.bucket_mass_kg, pts["bucket"], machine.bucket_inertia_cog_kgm2),
+        (payload_kg, pts["payload"], 0.0),
+    ]
+    total = sum(m for m, _, _ in parts)
+    cx = sum(m * p[0] for m, p, _ in parts) / total
+    cz = sum(m * p[1] for m, p, _ in parts) / total
+    inertia = sum(i + m * ((p[0] - cx) ** 2 + (p[1] - cz) ** 2) for m, p, i in parts)
+    front = machine.front_axle_x_m - cx
+    rear = machine.front_axle_x_m - machine.wheelbase_m - cx
+    stiffness = (
+        machine.front_tyre_stiffness_n_m * front**2 + machine.rear_tyre_stiffness_n_m * rear**2
+    )
+    return math.sqrt(stiffness / inertia) / (2.0 * math.pi)
+
+
+# --------------------------------------------------------------------------------------
+# The fleet and its tables
+# --------------------------------------------------------------------------------------
+
+# tabulated classes first: the untabulated models interpolate their derived CoG fractions
+FLEET_DESIGN: dict[str, Machine] = {}
+for _name in _ANCHORS:
+    FLEET_DESIGN[_name] = _build_machine(_name)
+for _name in _FLEET_TABLE:
+    if _name not in FLEET_DESIGN:
+        FLEET_DESIGN[_name] = _build_machine(_name)
+
+FLEET: dict[str, Machine] = {name: FLEET_DESIGN[name] for name in _FLEET_TABLE}
+
+
+def get_machine(name: str) -> Machine:
+    """The fleet machine of that model name (exact, e.g. ``"L120H"``)."""
+    try:
+        return FLEET[name]
+    except KeyError:
+        raise ValueError(f"unknown machine {name!r}; known machines: {', '.join(FLEET)}") from None
+
+
+_TABLE_FIELDS = (
+    "operating_mass_kg",
+    "full_scale_load_kg",
+    "rated_payload_kg",
+    "boom_length_m",
+    "lift_bore_m",
+    "lift_rod_m",
+    "bucket_mass_kg",
+    "boom_mass_kg",
+    "bucket_capacity_m3",
+    "bss_gas_volume_m3",
+    "pump_flow_max_m3_s",
+)
+
+
+def fleet_table() -> pd.DataFrame:
+    """One row per machine: key figures, their confidence, and derived static checks."""
+    rows = []
+    for m in FLEET.values():
+        row: dict[str, object] = {"name": m.name, "linkage": m.linkage}
+        for f in _TABLE_FIELDS:
+            row[f] = getattr(m, f)
+            row[f"{f}_confidence"] = m.sources[f].confidence
+        row["moment_arm_level_m"] = lift_moment_arm_m(m, 0.0)
+        row["head_pressure_empty_mpa"] = level_boom_static_head_pressure_pa(m, 0.0) / 1e6
+        row["head_pressure_rated_mpa"] = (
+            level_boom_static_head_pressure_pa(m, m.rated_payload_kg) / 1e6
+        )
+        row["bss_period_rated_s"] = bss_period_estimate_s(m, m.rated_payload_kg)
+        row["pitch_frequency_rated_hz"] = body_pitch_frequency_hz(m, m.rated_payload_kg)
+        rows.append(row)
+    return pd.DataFrame(rows).set_index("name")
+
+
+def sources_table(name: str) -> pd.DataFrame:
+    """Every figure of one machine with its value, confidence and source text."""
+    m = get_machine(name)
+    rows = [
+        {
+            "field": f.name,
+            "value": getattr(m, f.name),
+            "confidence": m.sources[f.name].confidence,
+            "source": m.sources[f.name].text,
+        }
+        for f in fields(m)
+        if f.name != "sources"
+    ]
+    return pd.DataFrame(rows)

@@ -1,0 +1,285 @@
+"""The stage convention every pipeline stage follows.
+
+A stage is ``notebooks/NN_<stage>.ipynb`` run by papermill with the parameters that
+``dvc.yaml`` declares for it (taken from ``params.yaml``), so DVC tracks exactly what the
+notebook receives. It leaves the executed notebook in ``reports/executed/``, a reader's HTML
+rendering (code hidden) in ``reports/NN_<stage>.html``, its figures in
+``reports/figures/<stage>/`` and its metrics in ``reports/metrics/<stage>.json``.
+
+Run one stage with ``python -m lib.stage <stage>`` (what ``dvc.yaml`` calls).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import sys
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+KERNEL_NAME = "python3"
+_OFFLINE_MARKER = "<!-- rendered offline by lib.stage: no external scripts -->"
+
+
+class StageError(RuntimeError):
+    """A stage could not be set up or its notebook failed."""
+
+
+def project_root(start: Path | None = None) -> Path:
+    """The directory holding ``dvc.yaml``, searched upward from ``start`` (default: cwd)."""
+    here = (start or Path.cwd()).resolve()
+    for candidate in (here, *here.parents):
+        if (candidate / "dvc.yaml").is_file() and (candidate / "params.yaml").is_file():
+            return candidate
+    raise StageError(f"no dvc.yaml + params.yaml found in {here} or any parent directory")
+
+
+def load_params(root: Path | None = None) -> dict[str, Any]:
+    """``params.yaml`` as a dict."""
+    path = (root or project_root()) / "params.yaml"
+    with path.open() as handle:
+        params = yaml.safe_load(handle) or {}
+    if not isinstance(params, dict):
+        raise StageError(f"{path} must hold a mapping at the top level")
+    return params
+
+
+def stage_spec(stage: str, root: Path | None = None) -> dict[str, Any]:
+    """The ``dvc.yaml`` entry of ``stage``."""
+    path = (root or project_root()) / "dvc.yaml"
+    with path.open() as handle:
+        stages = (yaml.safe_load(handle) or {}).get("stages", {})
+    if stage not in stages:
+        known = ", ".join(sorted(stages)) or "none"
+        raise StageError(f"unknown stage {stage!r} in {path}; known stages: {known}")
+    return stages[stage]
+
+
+def notebook_path(stage: str, root: Path | None = None) -> Path:
+    """``notebooks/NN_<stage>.ipynb``; exactly one must exist."""
+    root = root or project_root()
+    matches = sorted((root / "notebooks").glob(f"[0-9][0-9]_{stage}.ipynb"))
+    if len(matches) != 1:
+        raise StageError(
+            f"stage {stage!r} needs exactly one notebooks/NN_{stage}.ipynb, found {len(matches)}"
+        )
+    return matches[0]
+
+
+def _lookup(params: Mapping[str, Any], dotted: str) -> Any:
+    node: Any = params
+    for part in dotted.split("."):
+        if not isinstance(node, Mapping) or part not in node:
+            raise StageError(f"parameter {dotted!r} declared in dvc.yaml is not in params.yaml")
+        node = node[part]
+    return node
+
+
+def declared_param_keys(spec: Mapping[str, Any]) -> list[str]:
+    """The params.yaml keys a dvc.yaml stage declares (other params files are not allowed)."""
+    keys: list[str] = []
+    for entry in spec.get("params", []) or []:
+        if isinstance(entry, str):
+            keys.append(entry)
+        elif isinstance(entry, Mapping):
+            for file_name, file_keys in entry.items():
+                if file_name != "params.yaml":
+                    raise StageError(f"stage params must come from params.yaml, not {file_name}")
+                keys.extend(file_keys or [])
+        else:
+            raise StageError(f"cannot read params entry {entry!r}")
+    return keys
+
+
+def notebook_parameters(stage: str, root: Path | None = None) -> dict[str, Any]:
+    """The papermill parameters of ``stage``: its declared params, sections flattened.
+
+    A declared section (a mapping, e.g. ``simulate``) contributes its keys as variables; a
+    declared scalar or list (e.g. ``seed``) contributes one variable named after its last key.
+    """
+    root = root or project_root()
+    params = load_params(root)
+    result: dict[str, Any] = {}
+    origin: dict[str, str] = {}
+    for key in declared_param_keys(stage_spec(stage, root)):
+        value = _lookup(params, key)
+        items = value.items() if isinstance(value, Mapping) else [(key.split(".")[-1], value)]
+        for name, item in items:
+            if not str(name).isidentifier():
+                raise StageError(f"parameter {key}.{name} is not a valid Python name")
+            if name in result:
+                raise StageError(f"parameter {name!r} comes from both {origin[name]} and {key}")
+            result[name] = item
+            origin[name] = key
+    result["stage"] = stage
+    return result
+
+
+def executed_path(stage: str, root: Path | None = None) -> Path:
+    """Where the executed notebook of ``stage`` goes."""
+    root = root or project_root()
+    return root / "reports" / "executed" / notebook_path(stage, root).name
+
+
+def html_path(stage: str, root: Path | None = None) -> Path:
+    """Where the HTML report of ``stage`` goes."""
+    root = root or project_root()
+    return root / "reports" / notebook_path(stage, root).with_suffix(".html").name
+
+
+def metrics_path(stage: str, root: Path | None = None) -> Path:
+    """``reports/metrics/<stage>.json``."""
+    return (root or project_root()) / "reports" / "metrics" / f"{stage}.json"
+
+
+def timing_path(stage: str, root: Path | None = None) -> Path:
+    """``reports/timing/<stage>.json``: wall time of the last run (not a metric: it varies)."""
+    return (root or project_root()) / "reports" / "timing" / f"{stage}.json"
+
+
+def figure_dir(stage: str, root: Path | None = None) -> Path:
+    """``reports/figures/<stage>/``, created on demand."""
+    path = (root or project_root()) / "reports" / "figures" / stage
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def _plain(value: Any, where: str) -> Any:
+    """JSON-ready copy of ``value``; numpy scalars become numbers, NaN is refused."""
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v, f"{where}.{k}") for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v, f"{where}[{i}]") for i, v in enumerate(value)]
+    if hasattr(value, "tolist") and not isinstance(value, str):
+        return _plain(value.tolist(), where)
+    if isinstance(value, bool) or value is None or isinstance(value, str | int):
+        return value
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise StageError(f"metric {where} is {value}; metrics must be finite numbers")
+        return value
+    raise StageError(f"metric {where} has unsupported type {type(value).__name__}")
+
+
+def write_metrics(stage: str, metrics: Mapping[str, Any], root: Path | None = None) -> Path:
+    """Write ``reports/metrics/<stage>.json`` (called from the stage's notebook)."""
+    path = metrics_path(stage, root)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(_plain(metrics, stage), indent=2, sort_keys=True)
+    path.write_text(text + "\n")
+    return path
+
+
+def render_html(executed: Path, out_html: Path) -> Path:
+    """Render an executed notebook for readers: inputs hidden, images inline, no CDN scripts."""
+    import nbformat
+    from nbconvert import HTMLExporter
+
+    notebook = nbformat.read(executed, as_version=4)
+    exporter = HTMLExporter(
+        template_name="lab",
+        exclude_input=True,
+        exclude_input_prompt=True,
+        exclude_output_prompt=True,
+        embed_images=True,
+    )
+    body, _ = exporter.from_notebook_node(notebook)
+    out_html.parent.mkdir(parents=True, exist_ok=True)
+    out_html.write_text(make_offline(body))
+    return out_html
+
+
+# <script src="http..."> tags, and inline scripts that import from a URL (nbconvert's mermaid).
+_EXTERNAL_SCRIPT = re.compile(
+    r"<script\b[^>]*\bsrc=[\"']https?://[^>]*>\s*</script>"
+    r"|<script\b[^>]*>(?:(?!</script>).)*?import\(\s*[\"']https?://(?:(?!</script>).)*</script>",
+    re.IGNORECASE | re.DOTALL,
+)
+_EXTERNAL_LINK = re.compile(r"<link[^>]*\bhref=[\"']https?://[^\"']*[\"'][^>]*/?>", re.IGNORECASE)
+
+
+def make_offline(html: str) -> str:
+    """Drop external scripts and stylesheets (MathJax, require.js) so the page reads offline."""
+    html = _EXTERNAL_SCRIPT.sub("", html)
+    html = _EXTERNAL_LINK.sub("", html)
+    return html.replace("</head>", f"{_OFFLINE_MARKER}\n</head>", 1)
+
+
+def _use_own_kernel() -> None:
+    """Make kernel ``python3`` resolve to this interpreter, whatever user kernelspecs exist."""
+    own = Path(sys.prefix) / "share" / "jupyter"
+    paths = [str(own), *[p for p in os.environ.get("JUPYTER_PATH", "").split(os.pathsep) if p]]
+    os.environ["JUPYTER_PATH"] = os.pathsep.join(dict.fromkeys(paths))
+    src = str(Path(__file__).resolve().parents[1])
+    python_path = [src, *[p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]]
+    os.environ["PYTHONPATH"] = os.pathsep.join(dict.fromkeys(python_path))
+
+
+def run_stage(stage: str, root: Path | None = None) -> dict[str, Any]:
+    """Execute the stage's notebook, render its HTML, and check its metrics were written."""
+    import papermill
+    from papermill.exceptions import PapermillExecutionError
+
+    root = root or project_root()
+    source = notebook_path(stage, root)
+    parameters = notebook_parameters(stage, root)
+    executed = executed_path(stage, root)
+    executed.parent.mkdir(parents=True, exist_ok=True)
+    metrics = metrics_path(stage, root)
+    metrics.unlink(missing_ok=True)
+    _use_own_kernel()
+    started = time.perf_counter()
+    print(f"[{stage}] running {source.relative_to(root)} with {len(parameters)} parameters")
+    failure: PapermillExecutionError | None = None
+    try:
+        papermill.execute_notebook(
+            str(source),
+            str(executed),
+            parameters=parameters,
+            kernel_name=KERNEL_NAME,
+            cwd=str(root),
+            progress_bar=sys.stderr.isatty(),
+            log_output=True,
+            report_mode=False,
+        )
+    except PapermillExecutionError as error:
+        failure = error
+    html = render_html(executed, html_path(stage, root))
+    wall_s = time.perf_counter() - started
+    if failure is not None:
+        raise StageError(
+            f"stage {stage!r} failed in cell {failure.exec_count}: {failure.ename}: "
+            f"{failure.evalue}\n{''.join(failure.traceback[-3:])}\n"
+            f"(executed notebook: {executed}; report: {html})"
+        ) from None
+    if not metrics.is_file():
+        raise StageError(f"stage {stage!r} finished but did not write {metrics}")
+    timing = timing_path(stage, root)
+    timing.parent.mkdir(parents=True, exist_ok=True)
+    timing.write_text(json.dumps({"stage": stage, "wall_s": round(wall_s, 2)}) + "\n")
+    print(f"[{stage}] done in {wall_s:.1f} s -> {html.relative_to(root)}")
+    return {"stage": stage, "wall_s": wall_s, "executed": executed, "html": html}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command line: ``python -m lib.stage <stage>``."""
+    args = sys.argv[1:] if argv is None else argv
+    if len(args) != 1:
+        print("usage: python -m lib.stage <stage>", file=sys.stderr)
+        return 2
+    try:
+        run_stage(args[0])
+    except StageError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

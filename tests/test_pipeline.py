@@ -1,0 +1,114 @@
+"""dvc.yaml and the notebooks follow the stage convention; notebooks are committed clean."""
+
+from __future__ import annotations
+
+import ast
+import json
+import subprocess
+from pathlib import Path
+
+import pytest
+import yaml
+
+from lib import stage as st
+
+ROOT = Path(__file__).resolve().parents[1]
+STAGES: dict = (yaml.safe_load((ROOT / "dvc.yaml").read_text()) or {}).get("stages", {})
+NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
+
+
+def _out_paths(entries: list) -> dict[str, dict]:
+    result = {}
+    for entry in entries or []:
+        if isinstance(entry, str):
+            result[entry] = {}
+        else:
+            result.update({k: (v or {}) for k, v in entry.items()})
+    return result
+
+
+def _tracked(path: Path) -> bool:
+    rel = str(path.relative_to(ROOT))
+    listed = subprocess.run(
+        ["git", "ls-files", "--error-unmatch", rel], cwd=ROOT, capture_output=True, check=False
+    )
+    return listed.returncode == 0
+
+
+def test_there_are_stages() -> None:
+    assert STAGES, "dvc.yaml declares no stage"
+
+
+@pytest.mark.parametrize("name", sorted(STAGES))
+def test_stage_follows_the_convention(name: str) -> None:
+    spec = STAGES[name]
+    notebook = st.notebook_path(name, ROOT)
+    assert spec["cmd"] == f"python -m lib.stage {name}"
+    assert str(notebook.relative_to(ROOT)) in spec["deps"]
+    outs = _out_paths(spec.get("outs"))
+    for report in (st.executed_path(name, ROOT), st.html_path(name, ROOT)):
+        rel = str(report.relative_to(ROOT))
+        assert outs.get(rel, {}).get("cache") is False, f"{rel} must be a cache: false out"
+    metrics = _out_paths(spec.get("metrics"))
+    assert metrics.get(f"reports/metrics/{name}.json", {}).get("cache") is False
+    assert st.declared_param_keys(spec), "a stage must declare the params it reads"
+
+
+def test_reports_are_never_dependencies() -> None:
+    for name, spec in STAGES.items():
+        for dep in spec.get("deps", []):
+            assert not dep.startswith("reports/"), f"{name} depends on report output {dep}"
+
+
+def test_ground_truth_is_read_by_no_downstream_stage() -> None:
+    for name, spec in STAGES.items():
+        if name == "simulate":
+            continue
+        for dep in spec.get("deps", []):
+            assert not dep.startswith("data/truth"), f"stage {name} reads ground truth"
+    offenders = []
+    for path in [*(ROOT / "src" / "lib").glob("*.py"), *NOTEBOOKS]:
+        if path.stem in {"sessions", "00_simulate"}:
+            continue
+        if "data/truth" in path.read_text() or "truth_dir" in path.read_text():
+            offenders.append(path.name)
+    assert not offenders, f"only the simulator may touch data/truth: {offenders}"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
+def test_committed_notebook_has_no_outputs(path: Path) -> None:
+    notebook = json.loads(path.read_text())
+    dirty = [
+        i
+        for i, cell in enumerate(notebook["cells"])
+        if cell["cell_type"] == "code" and (cell.get("outputs") or cell.get("execution_count"))
+    ]
+    assert not dirty, f"{path.name}: cells {dirty} carry outputs; clear them before committing"
+
+
+def _parameters_cell_defaults(path: Path) -> dict:
+    notebook = json.loads(path.read_text())
+    tagged = [c for c in notebook["cells"] if "parameters" in c.get("metadata", {}).get("tags", [])]
+    assert len(tagged) == 1, f"{path.name} needs exactly one cell tagged 'parameters'"
+    source = "".join(tagged[0]["source"])
+    defaults = {}
+    for node in ast.parse(source).body:
+        assert isinstance(node, ast.Assign) and len(node.targets) == 1, source
+        defaults[node.targets[0].id] = ast.literal_eval(node.value)
+    return defaults
+
+
+@pytest.mark.parametrize("name", sorted(STAGES))
+def test_parameters_cell_defaults_are_the_default_profile(name: str) -> None:
+    """So that the notebook runs top to bottom in JupyterLab as the default profile."""
+    if st.load_params(ROOT).get("profile") != "default":
+        pytest.skip("params.yaml holds another profile")
+    defaults = _parameters_cell_defaults(st.notebook_path(name, ROOT))
+    expected = st.notebook_parameters(name, ROOT)
+    assert defaults == expected
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
+def test_every_notebook_is_a_stage(path: Path) -> None:
+    assert path.stem.split("_", 1)[1] in STAGES
+    assert _tracked(path) or not (ROOT / ".git").exists()
