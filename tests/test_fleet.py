@@ -9,10 +9,15 @@ import numpy as np
 import pytest
 
 from lib.fleet import (
+    BOOM_COG_ALONG_BOUNDS,
+    BUCKET_PIN_ABOVE_FLOOR,
+    BUCKET_PIN_BEHIND_WALL,
     FLEET,
     Machine,
     body_pitch_frequency_hz,
+    boom_inertia_about_pivot_kgm2,
     bss_period_estimate_s,
+    bucket_depth_m,
     fleet_table,
     get_machine,
     level_boom_static_head_pressure_pa,
@@ -20,6 +25,8 @@ from lib.fleet import (
     lift_moment_arm_m,
     sources_table,
 )
+from lib.scenarios import DISTRIBUTIONS, SessionInputs
+from lib.simulation import simulate_truth
 
 EXPECTED_ORDER = ["L60H", "L90H", "L120H", "L150H", "L180H", "L220H", "L260H", "L350H"]
 # physics.md linkage table: level-boom moment arm (m), static head pressure empty / full (MPa)
@@ -101,23 +108,39 @@ def test_cylinder_lengths_match_stroke_and_virtual_work(name: str) -> None:
         assert slope == pytest.approx(lift_moment_arm_m(machine, angle), rel=1e-4)
 
 
+# physics.md's L350H row: its full - empty difference (6.5 MPa) is smaller than its own masses,
+# bore, arm and rated payload give (>= 7.9 MPa even with the payload at the pin), so with the
+# boom CoG at its plausible lower bound (0.35 L) the rated-payload pressure stays high
+L350H_FULL_RESIDUAL_MAX = 0.15
+
+
 @pytest.mark.parametrize("name", list(PHYSICS_TABLE))
-@pytest.mark.parametrize("rod_pressure_pa", [0.0, 0.3e6])
-def test_static_head_pressure_matches_physics_table(name: str, rod_pressure_pa: float) -> None:
+def test_static_head_pressure_matches_physics_table(name: str) -> None:
+    """Rod side at 0 gauge (the simulator's rest state): within 10 % except L350H's full."""
     machine = FLEET[name]
     _, empty_mpa, full_mpa = PHYSICS_TABLE[name]
-    empty = level_boom_static_head_pressure_pa(machine, 0.0, rod_pressure_pa) / 1e6
-    full = level_boom_static_head_pressure_pa(machine, machine.rated_payload_kg, rod_pressure_pa)
-    assert empty == pytest.approx(empty_mpa, rel=0.10)
-    assert full / 1e6 == pytest.approx(full_mpa, rel=0.10)
+    empty = level_boom_static_head_pressure_pa(machine, 0.0) / 1e6
+    full = level_boom_static_head_pressure_pa(machine, machine.rated_payload_kg) / 1e6
+    err_empty, err_full = empty / empty_mpa - 1.0, full / full_mpa - 1.0
+    assert abs(err_empty) <= 0.10
+    frac = machine.boom_cog_along_m / machine.boom_length_m
+    if name == "L350H":
+        assert frac == pytest.approx(BOOM_COG_ALONG_BOUNDS[0], abs=1e-3)
+        assert 0.10 < err_full <= L350H_FULL_RESIDUAL_MAX
+    else:
+        assert abs(err_full) <= 0.10
+        # design rule: equal and opposite errors (boom CoG rounded to 1 mm)
+        assert err_empty + err_full == pytest.approx(0.0, abs=2e-3)
 
 
 def test_static_head_pressure_hand_computed_l120h() -> None:
+    """Virtual work: bucket and payload act at x_pin + G (x_cog - x_pin) on the lift cylinders."""
     m = get_machine("L120H")
+    pin, gain = m.boom_length_m, m.tilt_levelling_gain
     moment = 9.81 * (
         m.boom_mass_kg * m.boom_cog_along_m
-        + m.bucket_mass_kg * (m.boom_length_m + m.bucket_cog_m[0])
-        + 1000.0 * (m.boom_length_m + m.payload_cog_m[0])
+        + m.bucket_mass_kg * (pin + gain * m.bucket_cog_m[0])
+        + 1000.0 * (pin + gain * m.payload_cog_m[0])
     )
     head_area = 2 * math.pi * 0.16**2 / 4
     expected = moment / lift_moment_arm_m(m, 0.0) / head_area
@@ -126,6 +149,108 @@ def test_static_head_pressure_hand_computed_l120h() -> None:
     rod_area = 2 * math.pi * (0.16**2 - 0.09**2) / 4
     with_rod = level_boom_static_head_pressure_pa(m, 1000.0, 0.3e6)
     assert with_rod - expected == pytest.approx(0.3e6 * rod_area / head_area, rel=1e-9)
+    with pytest.raises(ValueError, match="payload_kg"):
+        level_boom_static_head_pressure_pa(m, -1.0)
+
+
+def test_tilt_linkage_carries_most_of_the_load_moment() -> None:
+    """A forward payload CoG shift reaches the lift cylinders only with the factor G."""
+    for m in (get_machine("L120H"), get_machine("L350H")):
+        shifted = dataclasses.replace(
+            m, payload_cog_m=(m.payload_cog_m[0] + 0.5, m.payload_cog_m[1])
+        )
+        dp = level_boom_static_head_pressure_pa(shifted, 5000.0) - (
+            level_boom_static_head_pressure_pa(m, 5000.0)
+        )
+        area = m.n_lift_cylinders * m.lift_head_area_m2
+        expected = 9.81 * 5000.0 * m.tilt_levelling_gain * 0.5 / lift_moment_arm_m(m, 0.0) / area
+        assert dp == pytest.approx(expected, rel=1e-9)
+
+
+def _standing_session(machine: Machine, payload_kg: float, duration_s: float = 6.0):
+    """Standing, level ground, high idle, neutral valve, boom held level, BSS off."""
+    fs = 100.0
+    n = int(round(duration_s * fs))
+    zeros = np.zeros(n)
+    return SessionInputs(
+        fs_hz=fs,
+        lift_command=zeros.copy(),
+        bucket_tilt_rad=zeros.copy(),
+        engine_speed_rpm=np.full(n, machine.high_idle_rpm),
+        vehicle_speed_m_s=zeros.copy(),
+        vehicle_accel_m_s2=zeros.copy(),
+        terrain_pitch_rad=zeros.copy(),
+        terrain_roll_rad=zeros.copy(),
+        road_front_m=zeros.copy(),
+        road_rear_m=zeros.copy(),
+        bss_engaged=np.zeros(n, dtype=bool),
+        payload_kg=payload_kg,
+        initial_boom_angle_rad=0.0,
+    )
+
+
+@pytest.mark.parametrize("name", ["L120H", "L350H"])
+def test_static_head_pressure_agrees_with_simulator(name: str) -> None:
+    """The fleet's statics and the simulator's held-level chamber pressure agree within 1 %."""
+    machine = get_machine(name)
+    payloads = [0.0, machine.rated_payload_kg]
+    results = simulate_truth(machine, [_standing_session(machine, p) for p in payloads])
+    for payload_kg, truth in zip(payloads, results, strict=True):
+        tail = truth["t_s"] > truth["t_s"][-1] - 2.0
+        simulated = float(np.mean(truth["head_pressure_pa"][tail]))
+        rod = float(np.mean(truth["rod_pressure_pa"][tail]))
+        assert abs(rod) < 0.05e6  # rod chamber near 0 gauge at rest
+        assert abs(truth["boom_angle_rad"][-1]) < 1e-3  # held level
+        assert simulated == pytest.approx(
+            level_boom_static_head_pressure_pa(machine, payload_kg), rel=0.01
+        )
+
+
+@pytest.mark.parametrize("name", EXPECTED_ORDER)
+def test_bucket_and_payload_cog_physical(name: str) -> None:
+    """CoGs in the bucket: ahead of the pin, behind the cutting edge, above the floor."""
+    m = FLEET[name]
+    depth = bucket_depth_m(m.bucket_capacity_m3)
+    wall = BUCKET_PIN_BEHIND_WALL * depth
+    edge = wall + depth
+    floor = -BUCKET_PIN_ABOVE_FLOOR * depth
+    for x, z in (m.bucket_cog_m, m.payload_cog_m):
+        assert wall < x < edge
+        assert floor < z < depth
+    # every material distribution the scenarios draw keeps the payload CoG inside the bucket
+    px, pz = m.payload_cog_m
+    for (x_lo, x_hi), (z_lo, z_hi) in DISTRIBUTIONS.values():
+        assert wall < px + x_lo * m.payload_cog_spread_m
+        assert px + x_hi * m.payload_cog_spread_m < edge
+        assert floor < pz + z_lo * m.payload_cog_spread_m
+        assert pz + z_hi * m.payload_cog_spread_m < 0.5 * depth  # heap CoG below the heap top
+    # bucket size scales with capacity: depth ~ capacity^(1/3)
+    assert 0.9 < depth < 1.9
+    assert m.payload_cog_spread_m == pytest.approx(0.2 * depth, abs=1e-3)
+
+
+def test_payload_cog_grows_with_bucket_size() -> None:
+    xs = [FLEET[n].payload_cog_m[0] for n in EXPECTED_ORDER]
+    assert xs == sorted(xs)
+
+
+@pytest.mark.parametrize("name", EXPECTED_ORDER)
+def test_boom_cog_within_plausible_bounds(name: str) -> None:
+    m = FLEET[name]
+    lo, hi = BOOM_COG_ALONG_BOUNDS
+    assert lo - 1e-3 <= m.boom_cog_along_m / m.boom_length_m <= hi + 1e-3
+
+
+def test_boom_mode_inertia_hand_computed() -> None:
+    """Load rides on the pin and turns at G x the boom rate: m (L^2 + 2 G L x + G^2 |c|^2)."""
+    for m in (get_machine("L120H"), get_machine("L350H")):
+        pin, gain = m.boom_length_m, m.tilt_levelling_gain
+        px, pz = m.payload_cog_m
+        own = 5000.0 * m.bucket_capacity_m3 ** (2.0 / 3.0) / 6.0
+        expected = 5000.0 * (pin**2 + 2 * gain * pin * px + gain**2 * (px**2 + pz**2))
+        expected += gain**2 * own
+        added = boom_inertia_about_pivot_kgm2(m, 5000.0) - boom_inertia_about_pivot_kgm2(m, 0.0)
+        assert added == pytest.approx(expected, rel=1e-9)
 
 
 def test_untabulated_models_interpolate_sensibly() -> None:

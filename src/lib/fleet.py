@@ -11,9 +11,15 @@ frame's x axis (positive up). Bucket angles use the same rotation sense (+ = rol
 Design rules (all [L], see each field's ``Source``): the four classes physics.md tabulates
 (L60H, L120H, L220H, L350H) take its bore, rod, boom length, moment arm and masses; the other
 four interpolate them by operating mass. A fleet-wide lift-cylinder shape, scaled per class,
-gives the tabulated level-boom moment arm; the boom CoG and the payload's effective CoG are
-chosen so that the level-boom static head pressures match physics.md's empty / full values;
-the BSS restrictor gives a damping ratio of 0.15 and the tyres a 1.6 Hz body pitch mode.
+gives the tabulated level-boom moment arm. Bucket and payload CoGs are physical, inside the
+bucket and scaled with its depth (from its capacity). Statics follow the simulator's linkage
+model: with the tilt cylinder locked the bucket turns G = tilt_levelling_gain per radian of
+boom, so by virtual work the lift cylinders see the bucket and payload weights at
+x_pin + G (x_cog - x_pin) and the tilt linkage carries the rest of the load moment. The boom
+CoG (0.35-0.55 L) is the one figure fitted to physics.md's empty / full static head pressures
+(equal and opposite errors; L350H hits the 0.35 L bound and stays ~14 % high when full,
+physics.md's row being inconsistent with its own masses and geometry). The BSS restrictor gives
+a damping ratio of 0.15 and the tyres a 1.6 Hz body pitch mode (geometric mean empty / rated).
 ``fleet_table()`` and ``sources_table(name)`` list everything with its confidence.
 """
 
@@ -114,11 +120,19 @@ GRAVITY_M_S2 = 9.81
 GAS_POLYTROPIC_EXPONENT = 1.4  # physics.md: n ~ 1.4 for oscillation
 BSS_DESIGN_DAMPING_RATIO = 0.15  # physics.md: 0.1-0.2, several visible cycles
 BSS_DESIGN_AMPLITUDE_RAD = math.radians(1.0)  # restrictor linearised at a +-1 deg oscillation
-ROD_PRESSURE_DESIGN_PA = 0.15e6  # mid of physics.md's "rod side at tank ~0.3 MPa or 0"
 BOOM_ANGLE_MIN_RAD = math.radians(-45.0)
 BOOM_ANGLE_MAX_RAD = math.radians(45.0)
-FULL_PRESSURE_DESIGN_FACTOR = 1.05  # rated-payload head pressure target vs physics.md
-PITCH_FREQUENCY_DESIGN_HZ = 1.6  # physics.md: body pitch on the tyres ~1.2-2 Hz
+# boom CoG along the pivot->pin line, fraction of the boom length: plausible range [L]
+BOOM_COG_ALONG_BOUNDS = (0.35, 0.55)
+# bucket shape, in units of its depth d (back wall -> cutting edge) [L]
+BUCKET_DEPTH_PER_CUBE_ROOT = 0.80  # d = 0.80 capacity^(1/3): ~1.25 m for a ~3.7 m3 bucket
+BUCKET_PIN_BEHIND_WALL = 0.10  # boom pin bosses behind the back wall
+BUCKET_PIN_ABOVE_FLOOR = 0.30  # ... and above the bucket floor
+BUCKET_SPREAD_PER_DEPTH = 0.20  # front / back-loaded material moves the payload CoG by this
+# physics.md: body pitch on the tyres ~1.2-2 Hz; design value for the geometric mean of the
+# empty and rated-payload pitch frequencies (a heavy payload far ahead of the front axle lowers
+# the loaded frequency by ~20 %, so designing at rated payload alone puts empty above 2 Hz)
+PITCH_FREQUENCY_DESIGN_HZ = 1.6
 
 # Lift-cylinder geometry shared by the whole fleet, in units of the level-boom moment arm r0.
 # Found by a small grid search: r stays within 0.71..1.0 r0 over -45..+45 deg and the
@@ -206,6 +220,16 @@ def _interpolate_anchor(
     return anchor, how, (names[upper - 1], names[upper], w)
 
 
+def bucket_depth_m(capacity_m3: float) -> float:
+    """Bucket depth d (back wall to cutting edge) from its capacity: d = k capacity^(1/3) [L].
+
+    A bucket's cross-section scales with d^2 and its width with d, so capacity ~ d^3; k = 0.80
+    gives ~1.0 m on the L60H class and ~1.25 m on the L120H class (width ~2.3 d, section ~0.9 d
+    high), the proportions of general-purpose loader buckets.
+    """
+    return round(BUCKET_DEPTH_PER_CUBE_ROOT * capacity_m3 ** (1.0 / 3.0), 3)
+
+
 def _lift_geometry(moment_arm_m: float) -> tuple[tuple[float, float], tuple[float, float]]:
     """Frame and boom mounts of the lift cylinder for a given level-boom moment arm."""
     # scale the normalised shape so that the level-boom arm is exactly moment_arm_m
@@ -280,13 +304,6 @@ def _build_machine(name: str) -> Machine:
     put("boom_mass_kg", f"L: {how} (boom + links)", "L")
     put("bucket_mass_kg", f"L: {how}", "L")
 
-    head_area_m2 = n_cyl * math.pi * a.lift_bore_m**2 / 4.0
-    rod_area_m2 = n_cyl * math.pi * (a.lift_bore_m**2 - a.lift_rod_m**2) / 4.0
-
-    # net cylinder moment at level boom that a given head pressure holds (design rod pressure)
-    def holding_moment_nm(head_pa: float) -> float:
-        return (head_pa * head_area_m2 - ROD_PRESSURE_DESIGN_PA * rod_area_m2) * a.moment_arm_m
-
     # lift cylinder geometry
     frame_mount, boom_mount = _lift_geometry(a.moment_arm_m)
     retracted = _cylinder_length(frame_mount, boom_mount, BOOM_ANGLE_MIN_RAD)
@@ -302,16 +319,10 @@ def _build_machine(name: str) -> Machine:
     put("boom_angle_min_rad", "L: -45 deg, lower stop (bucket on the ground), typical range", "L")
     put("boom_angle_max_rad", "L: +45 deg, upper stop, typical ~90 deg total boom travel", "L")
 
+    # tilt linkage: how the locked bucket turns with the boom (needed by the statics below)
+    gain = 0.02 if linkage == "TP" else 0.20
+
     # bucket and payload (bucket frame: origin at the pin, bucket floor level)
-    bucket_cog = (round(0.12 * a.boom_length_m, 3), round(-0.05 * a.boom_length_m, 3))
-    put(
-        "bucket_cog_m",
-        "L: 0.12 L ahead of and 0.05 L below the pin (heavy back wall and pin bosses near the pin)",
-        "L",
-    )
-    bucket_k_m = 0.30 * size
-    bucket_inertia = round(a.bucket_mass_kg * bucket_k_m**2, 0)
-    put("bucket_inertia_cog_kgm2", "L: radius of gyration 0.30 m x size (shell ~1.3 m deep)", "L")
     density_t_m3, fill_factor = 1.7, 1.0
     capacity_m3 = round(rated_payload_kg / (1_000 * density_t_m3 * fill_factor), 1)
     put(
@@ -319,22 +330,79 @@ def _build_machine(name: str) -> Machine:
         "L: rated payload / (1.7 t/m3 gravel x fill factor 1.0), physics.md 1.5-1.9 t/m3, 0.75-1.1",
         "L",
     )
+    depth = bucket_depth_m(capacity_m3)
+    shape = (
+        f"bucket depth d = {BUCKET_DEPTH_PER_CUBE_ROOT} x capacity^(1/3) = {depth:.2f} m "
+        f"(back wall -> cutting edge; pin {BUCKET_PIN_BEHIND_WALL} d behind the back wall, "
+        f"{BUCKET_PIN_ABOVE_FLOOR} d above the floor)"
+    )
+    bucket_cog = (round(0.42 * depth, 3), round(-0.02 * depth, 3))
+    put(
+        "bucket_cog_m",
+        f"L: {shape}; shell CoG 0.42 d ahead of and 0.02 d below the pin: plate-weighted "
+        "mean of back wall, floor, cutting edge, side plates, pin brackets and spill guard",
+        "L",
+    )
+    bucket_k_m = 0.40 * depth
+    bucket_inertia = round(a.bucket_mass_kg * bucket_k_m**2, 0)
+    put(
+        "bucket_inertia_cog_kgm2",
+        f"L: radius of gyration 0.40 d ({bucket_k_m:.2f} m): open shell ~1.1 d x 0.9 d",
+        "L",
+    )
+    payload_cog = (round(0.50 * depth, 3), round(0.10 * depth, 3))
+    put(
+        "payload_cog_m",
+        f"L: evenly spread heaped load in the bucket: 0.50 d ahead of the pin (0.40 d ahead of "
+        f"the back wall) and 0.40 d above the floor (0.10 d above the pin); {shape}. Physical "
+        "CoG: the tilt linkage's share of the load moment enters through tilt_levelling_gain "
+        "(virtual work), not through a shifted CoG",
+        "L",
+    )
+    spread = round(BUCKET_SPREAD_PER_DEPTH * depth, 3)
+    put(
+        "payload_cog_spread_m",
+        f"L: {BUCKET_SPREAD_PER_DEPTH} d: material at the cutting edge / back wall moves the CoG "
+        "by up to +-0.2 d along x (scenarios' +-0.6..1.0 x spread keeps it 0.3..0.7 d ahead of "
+        "the pin, inside the bucket)",
+        "L",
+    )
 
-    # boom CoG along the pivot->pin line from the empty-bucket static head pressure
-    # (tabulated classes); untabulated models interpolate the neighbours' CoG / L instead,
-    # so that rounding of bore and length cannot push the CoG to an odd place
-    bucket_lever_m = a.boom_length_m + bucket_cog[0]
+    head_area_m2 = n_cyl * math.pi * a.lift_bore_m**2 / 4.0
+
+    def head_pressure_pa(boom_cog_m: float, payload_kg: float) -> float:
+        """Virtual-work level-boom head pressure (rod at 0 gauge) for a trial boom CoG."""
+        moment_kgm = (
+            a.boom_mass_kg * boom_cog_m
+            + a.bucket_mass_kg * (a.boom_length_m + gain * bucket_cog[0])
+            + payload_kg * (a.boom_length_m + gain * payload_cog[0])
+        )
+        return GRAVITY_M_S2 * moment_kgm / (a.moment_arm_m * head_area_m2)
+
+    # boom CoG along the pivot->pin line: one free figure for two reference pressures. The
+    # tabulated classes take the CoG that makes the empty and rated-payload errors equal and
+    # opposite (minimax of the relative error), clipped to BOOM_COG_ALONG_BOUNDS; untabulated
+    # models interpolate the neighbours' CoG / L, so that rounding cannot push it to odd places
+    lo_frac, hi_frac = BOOM_COG_ALONG_BOUNDS
     if between is None:
-        empty_moment_kgm = holding_moment_nm(a.head_pressure_empty_pa) / GRAVITY_M_S2
-        boom_cog_along = round(
-            (empty_moment_kgm - a.bucket_mass_kg * bucket_lever_m) / a.boom_mass_kg, 3
+        e_ref, f_ref = a.head_pressure_empty_pa, a.head_pressure_full_pa
+        delta_pa = head_pressure_pa(0.0, rated_payload_kg) - head_pressure_pa(0.0, 0.0)
+        empty_target_pa = (2.0 - delta_pa / f_ref) / (1.0 / e_ref + 1.0 / f_ref)
+        per_m = head_pressure_pa(1.0, 0.0) - head_pressure_pa(0.0, 0.0)
+        along = (empty_target_pa - head_pressure_pa(0.0, 0.0)) / per_m
+        clipped = min(max(along, lo_frac * a.boom_length_m), hi_frac * a.boom_length_m)
+        boom_cog_along = round(clipped, 3)
+        text = (
+            "L: chosen so the virtual-work level-boom head pressures (rod 0 gauge) deviate "
+            "from physics.md's empty / full values by equal and opposite fractions"
         )
-        put(
-            "boom_cog_along_m",
-            "L: chosen so the empty-bucket level-boom head pressure is physics.md's value "
-            "(rod side 0.15 MPa); not at mid-length",
-            "L",
-        )
+        if clipped != along:
+            text += (
+                f", clipped to {lo_frac if along < clipped else hi_frac} L (plausible "
+                f"{lo_frac}-{hi_frac} L; unclipped {along / a.boom_length_m:.2f} L): physics.md's "
+                "full - empty difference is smaller than its masses and geometry give"
+            )
+        put("boom_cog_along_m", text + "; not at mid-length", "L")
     else:
         lo, hi, w = between
         frac_lo = FLEET_DESIGN[lo].boom_cog_along_m / FLEET_DESIGN[lo].boom_length_m
@@ -342,12 +410,17 @@ def _build_machine(name: str) -> Machine:
         boom_cog_along = round((frac_lo + w * (frac_hi - frac_lo)) * a.boom_length_m, 3)
         put(
             "boom_cog_along_m",
-            f"L: CoG/L interpolated between {lo} and {hi} (there chosen to match physics.md's "
-            "empty-bucket head pressure); not at mid-length",
+            f"L: CoG/L interpolated between {lo} and {hi} (there fitted to physics.md's "
+            "empty / full head pressures); not at mid-length",
             "L",
         )
     boom_cog_normal = round(0.08 * a.boom_length_m, 3)
-    put("boom_cog_normal_m", "L: 0.08 L above the pivot-pin line (curved boom, cross tube)", "L")
+    put(
+        "boom_cog_normal_m",
+        "L: 0.08 L above the pivot-pin line (curved boom, cross tube); no effect on the "
+        "level-boom statics",
+        "L",
+    )
     boom_k_m = 0.46 * a.boom_length_m
     boom_inertia = round(a.boom_mass_kg * boom_k_m**2, -1)
     put(
@@ -357,36 +430,7 @@ def _build_machine(name: str) -> Machine:
         "L",
     )
 
-    # payload effective CoG from the rated-payload static head pressure (tabulated classes,
-    # target +5 % of physics.md's value: upper half of the band keeps the CoG near the pin)
-    pay_text = (
-        "L: effective heaped-load CoG; the tilt linkage reacts part of the load moment to the "
-        "frame (physics.md, US5067572), so the lift cylinders see a CoG close to (even behind) "
-        "the pin; z = 0.10 L (heap). x "
-    )
-    if between is None:
-        empty_moment_kgm = holding_moment_nm(a.head_pressure_empty_pa) / GRAVITY_M_S2
-        full_target_pa = FULL_PRESSURE_DESIGN_FACTOR * a.head_pressure_full_pa
-        full_moment_kgm = holding_moment_nm(full_target_pa) / GRAVITY_M_S2
-        payload_lever_m = (full_moment_kgm - empty_moment_kgm) / rated_payload_kg
-        pay_text += "chosen so the rated-payload head pressure is physics.md's value +5 %"
-    else:
-        lo, hi, w = between
-        frac_lo = 1.0 + FLEET_DESIGN[lo].payload_cog_m[0] / FLEET_DESIGN[lo].boom_length_m
-        frac_hi = 1.0 + FLEET_DESIGN[hi].payload_cog_m[0] / FLEET_DESIGN[hi].boom_length_m
-        payload_lever_m = (frac_lo + w * (frac_hi - frac_lo)) * a.boom_length_m
-        pay_text += f"lever / L interpolated between {lo} and {hi}"
-    payload_cog = (round(payload_lever_m - a.boom_length_m, 3), round(0.10 * a.boom_length_m, 3))
-    put("payload_cog_m", pay_text, "L")
-    spread = round(0.07 * a.boom_length_m, 3)
-    put(
-        "payload_cog_spread_m",
-        "L: +-0.07 L (~0.2 m on L120H) for material at the cutting edge / back wall, "
-        "~+-5 % of the payload's head pressure",
-        "L",
-    )
     if linkage == "TP":
-        gain = 0.02
         put(
             "tilt_levelling_gain",
             "L: TP linkage gives near-parallel lift (physics.md: payload CoG nearly constant "
@@ -394,7 +438,6 @@ def _build_machine(name: str) -> Machine:
             "L",
         )
     else:
-        gain = 0.20
         put(
             "tilt_levelling_gain",
             "L: Z-bar with frame-mounted tilt cylinder only partly compensates the boom "
@@ -433,11 +476,16 @@ def _build_machine(name: str) -> Machine:
     # boom suspension: gas at the rated-payload operating point, precharge below empty
     put(
         "bss_gas_volume_m3",
-        f"L: physics.md gives 2.9/4.4/7/11 L for a 1.25 s period; {how}",
+        f"L: physics.md gives 2.9/4.4/7/11 L for a 1.25 s period; {how}; re-checked with "
+        "the virtual-work boom-mode inertia: level-boom estimate 1.29-1.32 s at rated payload",
         "L",
     )
-    precharge = round(0.75 * a.head_pressure_empty_pa, -4)
-    put("bss_precharge_pa", "L: 0.75 x empty-bucket static head pressure (active when empty)", "L")
+    precharge = round(0.75 * head_pressure_pa(boom_cog_along, 0.0), -4)
+    put(
+        "bss_precharge_pa",
+        "L: 0.75 x the empty-bucket level-boom static head pressure (gas spring active empty)",
+        "L",
+    )
 
     # chassis
     wheelbase = round(3.2 * size, 2)
@@ -449,16 +497,17 @@ def _build_machine(name: str) -> Machine:
     body_mass = operating_mass_kg - a.boom_mass_kg - a.bucket_mass_kg
     # body CoG from the straight-ahead tipping load = 1.15 x full-turn (articulation ~13 % loss)
     straight_tipping_kg = 1.15 * full_scale_kg
+    # rigid-machine statics: the actual (horizontal) CoG positions, linkage forces are internal
     tipping_moment_kgm = (
-        straight_tipping_kg * (payload_lever_m - front_axle_x)
+        straight_tipping_kg * (a.boom_length_m + payload_cog[0] - front_axle_x)
         + a.boom_mass_kg * (boom_cog_along - front_axle_x)
-        + a.bucket_mass_kg * (bucket_lever_m - front_axle_x)
+        + a.bucket_mass_kg * (a.boom_length_m + bucket_cog[0] - front_axle_x)
     )
     machine_cog_x = round(front_axle_x - tipping_moment_kgm / body_mass, 3)
     put(
         "machine_cog_x_m",
         "L: chosen so the straight-ahead static tipping load about the front axle (boom "
-        "level) is 1.15 x the full-turn value",
+        "level, payload at its CoG in the bucket) is 1.15 x the full-turn value",
         "L",
     )
     pitch_k_m = 0.55 * wheelbase
@@ -534,14 +583,17 @@ def _build_machine(name: str) -> Machine:
         "rated payload, k Q|Q| linearised by its describing function",
         "L",
     )
-    # tyres: equal front/rear stiffness giving the design pitch frequency at rated payload
+    # tyres: equal front/rear stiffness giving the design pitch frequency (geometric mean of
+    # empty and rated payload; f ~ sqrt(k) for both)
     unit = replace(machine, front_tyre_stiffness_n_m=1.0, rear_tyre_stiffness_n_m=1.0)
-    unit_freq = body_pitch_frequency_hz(unit, rated_payload_kg)
+    unit_freq = math.sqrt(
+        body_pitch_frequency_hz(unit, 0.0) * body_pitch_frequency_hz(unit, rated_payload_kg)
+    )
     tyre_k = float(f"{(PITCH_FREQUENCY_DESIGN_HZ / unit_freq) ** 2:.3g}")
     tyre_text = (
         "L: both tyres of the axle; same tyre size front and rear, stiffness chosen so the "
-        f"body pitch frequency on the tyres is {PITCH_FREQUENCY_DESIGN_HZ} Hz at rated payload "
-        "(physics.md 1.2-2 Hz)"
+        f"geometric mean of the empty and rated-payload body pitch frequencies on the tyres is "
+        f"{PITCH_FREQUENCY_DESIGN_HZ} Hz (physics.md 1.2-2 Hz)"
     )
     put("front_tyre_stiffness_n_m", tyre_text, "L")
     put("rear_tyre_stiffness_n_m", tyre_text, "L")
@@ -579,24 +631,48 @@ def _level_boom_points(machine: Machine) -> dict[str, tuple[float, float]]:
     }
 
 
-def level_boom_static_head_pressure_pa(
-    machine: Machine, payload_kg: float, rod_pressure_pa: float = 0.0
-) -> float:
-    """Head-side pressure holding the boom level at rest: moment balance about the pivot.
+def _load_bodies(machine: Machine, payload_kg: float) -> list[tuple[float, float, float, float]]:
+    """Bucket and payload as (mass, x, z, own inertia), x/z in the bucket frame (pin origin).
 
-    Gravity moment of boom (+links), bucket and a heaped payload at bucket angle 0 equals the
-    net force of all lift cylinders, (p_head A_head - p_rod A_rod) n, times the level-boom arm.
-    No friction, no tilt-cylinder force beyond what the effective payload CoG already folds in.
+    The payload's own inertia is that of a uniform cube of the bucket's capacity, m a^2 / 6.
+    """
+    payload_inertia = payload_kg * machine.bucket_capacity_m3 ** (2.0 / 3.0) / 6.0
+    return [
+        (machine.bucket_mass_kg, *machine.bucket_cog_m, machine.bucket_inertia_cog_kgm2),
+        (payload_kg, *machine.payload_cog_m, payload_inertia),
+    ]
+
+
+def level_boom_gravity_moment_nm(machine: Machine, payload_kg: float) -> float:
+    """Gravity moment the lift cylinders hold at level boom, by virtual work (tilt locked).
+
+    With the tilt cylinder locked the bucket turns by G = tilt_levelling_gain per radian of
+    boom, so a bucket-frame point c moves up by (L + G c_x) per radian at level boom: the
+    cylinders see the bucket and payload weights at the lever x_pin + G (x_cog - x_pin); the
+    tilt linkage carries the rest of the load moment to the frame. The boom (+ links) acts at
+    its CoG's horizontal distance from the pivot.
     """
     if payload_kg < 0:
         raise ValueError(f"payload_kg must be >= 0, got {payload_kg}")
-    pts = _level_boom_points(machine)
-    gravity_moment_nm = GRAVITY_M_S2 * (
-        machine.boom_mass_kg * pts["boom"][0]
-        + machine.bucket_mass_kg * pts["bucket"][0]
-        + payload_kg * pts["payload"][0]
-    )
-    force_n = gravity_moment_nm / lift_moment_arm_m(machine, 0.0)
+    pin_x, gain = machine.boom_length_m, machine.tilt_levelling_gain
+    moment_kgm = machine.boom_mass_kg * machine.boom_cog_along_m
+    for mass, x, _z, _j in _load_bodies(machine, payload_kg):
+        moment_kgm += mass * (pin_x + gain * x)
+    return GRAVITY_M_S2 * moment_kgm
+
+
+def level_boom_static_head_pressure_pa(
+    machine: Machine, payload_kg: float, rod_pressure_pa: float = 0.0
+) -> float:
+    """Head-side (chamber) pressure holding the boom level at rest, machine level, bucket 0.
+
+    Virtual work at a locked tilt cylinder (``level_boom_gravity_moment_nm``, the simulator's
+    linkage model) equals the net force of the n lift cylinders, n (p_head A_head - p_rod
+    A_rod), times the level-boom moment arm from the mount geometry. No friction; the rod
+    side (0 gauge at rest in the simulator) pushes down through the annulus area.
+    """
+    moment_nm = level_boom_gravity_moment_nm(machine, payload_kg)
+    force_n = moment_nm / lift_moment_arm_m(machine, 0.0)
     n = machine.n_lift_cylinders
     return (force_n + n * rod_pressure_pa * machine.lift_rod_area_m2) / (
         n * machine.lift_head_area_m2
@@ -604,19 +680,20 @@ def level_boom_static_head_pressure_pa(
 
 
 def boom_inertia_about_pivot_kgm2(machine: Machine, payload_kg: float) -> float:
-    """Rotational inertia of boom, bucket and payload (point mass) about the pivot, level boom."""
-    pts = _level_boom_points(machine)
+    """Inertia of the boom mode about the pivot at level boom, tilt cylinder locked (kg m2).
 
-    def sq(p: tuple[float, float]) -> float:
-        return p[0] ** 2 + p[1] ** 2
-
-    return (
-        machine.boom_inertia_cog_kgm2
-        + machine.boom_mass_kg * sq(pts["boom"])
-        + machine.bucket_inertia_cog_kgm2
-        + machine.bucket_mass_kg * sq(pts["bucket"])
-        + payload_kg * sq(pts["payload"])
-    )
+    Kinetic energy per boom rate^2: the boom rotates about the pivot; bucket and payload ride
+    on the pin (velocity L) and turn at G x the boom rate, so a body of mass m at c (bucket
+    frame) with own inertia J adds m (L^2 + 2 G L c_x + G^2 |c|^2) + G^2 J. For a near-parallel
+    TP linkage (G ~ 0) the load counts as a mass at the pin.
+    """
+    pin_x, gain = machine.boom_length_m, machine.tilt_levelling_gain
+    along, normal = machine.boom_cog_along_m, machine.boom_cog_normal_m
+    inertia = machine.boom_inertia_cog_kgm2 + machine.boom_mass_kg * (along**2 + normal**2)
+    for mass, x, z, own in _load_bodies(machine, payload_kg):
+        inertia += mass * (pin_x**2 + 2.0 * gain * pin_x * x + gain**2 * (x**2 + z**2))
+        inertia += gain**2 * own
+    return inertia
 
 
 def _bss_stiffness_and_inertia(machine: Machine, payload_kg: float) -> tuple[float, float]:
@@ -747,3 +824,14 @@ def sources_table(name: str) -> pd.DataFrame:
         if f.name != "sources"
     ]
     return pd.DataFrame(rows)
+
+
+def reference_static_head_pressure_mpa(name: str) -> dict[str, float | bool]:
+    """physics.md's static head pressure (empty / full, MPa); interpolated if untabulated."""
+    machine = get_machine(name)
+    anchor, _, interpolated = _interpolate_anchor(name, machine.operating_mass_kg)
+    return {
+        "empty": anchor.head_pressure_empty_pa / 1e6,
+        "full": anchor.head_pressure_full_pa / 1e6,
+        "tabulated": interpolated is None,
+    }

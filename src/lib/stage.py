@@ -243,6 +243,7 @@ def run_stage(stage: str, root: Path | None = None) -> dict[str, Any]:
             str(executed),
             parameters=parameters,
             kernel_name=KERNEL_NAME,
+            language="python",
             cwd=str(root),
             progress_bar=sys.stderr.isatty(),
             log_output=True,
