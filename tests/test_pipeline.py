@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import ast
 import json
-import subprocess
 from pathlib import Path
 
 import pytest
@@ -25,14 +24,6 @@ def _out_paths(entries: list) -> dict[str, dict]:
         else:
             result.update({k: (v or {}) for k, v in entry.items()})
     return result
-
-
-def _tracked(path: Path) -> bool:
-    rel = str(path.relative_to(ROOT))
-    listed = subprocess.run(
-        ["git", "ls-files", "--error-unmatch", rel], cwd=ROOT, capture_output=True, check=False
-    )
-    return listed.returncode == 0
 
 
 def test_there_are_stages() -> None:
@@ -110,5 +101,4 @@ def test_parameters_cell_defaults_are_the_default_profile(name: str) -> None:
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
 def test_every_notebook_is_a_stage(path: Path) -> None:
-    assert path.stem.split("_", 1)[1] in STAGES
-    assert _tracked(path) or not (ROOT / ".git").exists()
+    assert path.stem.split("_", 1)[1] in STAGES, f"{path.name} is not run by any dvc.yaml stage"

@@ -48,7 +48,7 @@ def test_run_stage_writes_every_output(scratch_project: Path) -> None:
     assert (scratch_project / "reports/executed/00_demo.ipynb").is_file()
     html = (scratch_project / "reports/00_demo.html").read_text()
     assert "st.write_metrics" not in html, "code inputs must be hidden in the HTML report"
-    assert "cdnjs" not in html and "<script src=\"http" not in html
+    assert "cdnjs" not in html and '<script src="http' not in html
     assert json.loads((scratch_project / "reports/timing/demo.json").read_text())["wall_s"] > 0
     assert result["html"] == scratch_project / "reports/00_demo.html"
 

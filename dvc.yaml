@@ -1,0 +1,34 @@
+# Each stage: `python -m lib.stage <stage>` runs notebooks/NN_<stage>.ipynb with papermill,
+# parameters from params.yaml (declared below so DVC tracks them). Executed notebooks, HTML
+# reports, figures and timings are cache: false outputs, never dependencies.
+stages:
+  simulate:
+    cmd: python -m lib.stage simulate
+    deps:
+      - notebooks/00_simulate.ipynb
+      - src/lib/stage.py
+      - src/lib/fleet.py
+      - src/lib/scenarios.py
+      - src/lib/simulation.py
+      - src/lib/sensors.py
+      - src/lib/can.py
+      - src/lib/sessions.py
+      - src/lib/physics_checks.py
+      - src/lib/figures.py
+    params:
+      - seed
+      - simulate
+    outs:
+      - data/raw
+      - data/truth
+      - reports/executed/00_simulate.ipynb:
+          cache: false
+      - reports/00_simulate.html:
+          cache: false
+      - reports/figures/simulate:
+          cache: false
+      - reports/timing/simulate.json:
+          cache: false
+    metrics:
+      - reports/metrics/simulate.json:
+          cache: false

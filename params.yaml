@@ -1,0 +1,20 @@
+# Default profile: the whole `dvc repro` within 30 min on a 2-core CPU.
+# Other profiles (profiles/*.yaml) overlay this file; see README "Parameter profiles".
+profile: default
+seed: 20240611
+
+simulate:
+  machines: [L60H, L90H, L120H, L150H, L180H, L220H, L260H, L350H]
+  hours_per_machine: 0.25 # per machine, calibration sessions included
+  hours_overrides: {L120H: 0.5} # the thesis's L120H had the most data (3.2)
+  session_s: [120.0, 300.0] # session length range
+  n_payloads: 8 # distinct payload levels per machine, 0 kg included
+  include_fig34: true # the thesis's Figure 3.4 session (L60H, 3 636 kg, 3 lifts at idle)
+  scenario_weights: null # null: lib.scenarios.DEFAULT_SCENARIO_WEIGHTS
+  step_hz: 500.0 # integration step of the truth model (thesis profile: 1000)
+  out_hz: 250.0 # truth handed to the sensor models
+  truth_hz: 40.0 # ground-truth files (data/truth), read by no later stage
+  log_suffix: .log # .log (candump -l), .log.gz, .asc or .blf
+  batch_size: 64 # at most this many sessions integrated together (vectorized)
+  workers: 2 # parallel processes
+  frame_loss_rate: 1.0e-4 # CAN frames that never reach the logger

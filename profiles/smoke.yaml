@@ -1,0 +1,7 @@
+# Smoke profile: every stage end to end in a few minutes (tests and CI use it).
+simulate:
+  hours_per_machine: 0.04
+  hours_overrides: {L120H: 0.06}
+  session_s: [40.0, 60.0]
+  n_payloads: 3
+  batch_size: 16

@@ -1,0 +1,87 @@
+"""Figures shared by the stage notebooks: consistent look, saved under reports/figures/<stage>/."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+from lib.stage import figure_dir
+
+plt.rcParams.update(
+    {
+        "figure.dpi": 110,
+        "savefig.dpi": 110,
+        "axes.grid": True,
+        "grid.alpha": 0.3,
+        "axes.spines.top": False,
+        "axes.spines.right": False,
+    }
+)
+
+
+def save(fig: plt.Figure, stage: str, name: str, root: Path | None = None) -> Path:
+    """Save ``fig`` as ``reports/figures/<stage>/<name>.png`` and return the path."""
+    path = figure_dir(stage, root) / f"{name}.png"
+    fig.savefig(path, bbox_inches="tight")
+    return path
+
+
+# (column, label, scale) of a session's signals in the thesis's units
+SESSION_PANELS: Sequence[tuple[str, str, float]] = (
+    ("boom_angle_abs_rad", "boom angle [deg]", 180.0 / np.pi),
+    ("bucket_angle_abs_rad", "tilt angle [deg]", 180.0 / np.pi),
+    ("head_sensor_pressure_pa", "head pressure [MPa]", 1e-6),
+    ("rod_sensor_pressure_pa", "rod pressure [MPa]", 1e-6),
+    ("body_pitch_rad", "body pitch [deg]", 180.0 / np.pi),
+    ("vehicle_speed_m_s", "speed [km/h]", 3.6),
+    ("engine_speed_rpm", "engine [rpm]", 1.0),
+)
+
+
+def session_signals(
+    tables: Mapping[str, pd.DataFrame],
+    panels: Sequence[tuple[str, str, float]] = SESSION_PANELS,
+    width_in: float = 13.0,
+) -> plt.Figure:
+    """Signals over time, one column per session (title = key), one row per signal."""
+    n_cols = len(tables)
+    fig, axes = plt.subplots(
+        len(panels),
+        n_cols,
+        figsize=(width_in, 1.35 * len(panels) + 0.6),
+        sharex="col",
+        squeeze=False,
+    )
+    for col, (title, table) in enumerate(tables.items()):
+        for row, (column, label, scale) in enumerate(panels):
+            ax = axes[row, col]
+            if column in table:
+                ax.plot(table["t_s"], table[column] * scale, lw=0.8)
+            if col == 0:
+                ax.set_ylabel(label, fontsize=8)
+            ax.tick_params(labelsize=7)
+        axes[0, col].set_title(title, fontsize=9)
+        axes[-1, col].set_xlabel("time [s]", fontsize=8)
+    fig.align_ylabels(axes[:, 0])
+    fig.tight_layout()
+    return fig
+
+
+def reference_comparison(
+    table: pd.DataFrame, value: str, low: str, high: str, ylabel: str, title: str
+) -> plt.Figure:
+    """Per-machine measured values against a reference band (low..high columns)."""
+    fig, ax = plt.subplots(figsize=(7.5, 3.2))
+    x = np.arange(len(table))
+    ax.fill_between(x, table[low], table[high], color="tab:green", alpha=0.2, label="physics.md")
+    ax.plot(x, table[value], "o-", color="tab:blue", label="simulated")
+    ax.set_xticks(x, table.index, fontsize=8)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig

@@ -1,0 +1,258 @@
+"""Checks of the simulator against ``shared/reference/physics.md``, measured from its signals.
+
+Each check runs a small, purpose-built session through ``lib.simulation`` (the same code that
+generates the fleet) and measures one quantity the way a test engineer would on a machine:
+static head pressure with the boom held level, the boom-suspension oscillation period while
+driving on a rough road, the loaded raise time at high idle, the head-pressure ripple while
+driving, and the energy balance of a lift. Nothing here feeds back into the simulator.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from lib import fleet, scenarios, simulation
+from lib.fleet import Machine
+from lib.scenarios import SessionInputs
+
+FS_HZ = 100.0
+DRIVING_SPEED_M_S = 3.0  # 10.8 km/h: above the BSS AUTO threshold of 9.5 km/h (physics.md)
+
+
+def constant_inputs(machine: Machine, duration_s: float, **overrides) -> SessionInputs:
+    """A standing session on level ground at high idle, neutral valve, overridable per field."""
+    n = int(round(duration_s * FS_HZ))
+    zeros = np.zeros(n)
+    values = {
+        "fs_hz": FS_HZ,
+        "lift_command": zeros.copy(),
+        "bucket_tilt_rad": zeros.copy(),
+        "engine_speed_rpm": np.full(n, machine.high_idle_rpm),
+        "vehicle_speed_m_s": zeros.copy(),
+        "vehicle_accel_m_s2": zeros.copy(),
+        "terrain_pitch_rad": zeros.copy(),
+        "terrain_roll_rad": zeros.copy(),
+        "road_front_m": zeros.copy(),
+        "road_rear_m": zeros.copy(),
+        "bss_engaged": np.zeros(n, dtype=bool),
+        "payload_kg": 0.0,
+        "initial_boom_angle_rad": 0.0,
+    }
+    values.update(overrides)
+    return SessionInputs(**values)
+
+
+def _simulate(machines: Sequence[Machine], inputs: list[SessionInputs], options=None) -> list:
+    """One vectorized run, one machine per session."""
+    return simulation.simulate_truth(list(machines), inputs, options=options)
+
+
+def static_head_pressure_mpa(
+    machines: Sequence[Machine], payloads_kg: Sequence[float], hold_s: float = 6.0
+) -> np.ndarray:
+    """Head pressure at the sensor with the boom held level, mean of the last 2 s (MPa)."""
+    inputs = [
+        constant_inputs(m, hold_s, payload_kg=float(p))
+        for m, p in zip(machines, payloads_kg, strict=True)
+    ]
+    result = []
+    for truth in _simulate(machines, inputs):
+        tail = truth["t_s"] > hold_s - 2.0
+        result.append(float(np.mean(truth["head_sensor_pressure_pa"][tail])) / 1e6)
+    return np.asarray(result)
+
+
+def raise_times_s(
+    machines: Sequence[Machine], payloads_kg: Sequence[float], duration_s: float = 14.0
+) -> np.ndarray:
+    """Full raise at high idle and full lever from the lower stop: lever onset to 98 % of range."""
+    n = int(round(duration_s * FS_HZ))
+    t = np.arange(n) / FS_HZ
+    onset_s = 1.0
+    lever = np.clip((t - onset_s) / 0.3, 0.0, 1.0)  # a 0.3 s hand ramp
+    inputs = [
+        constant_inputs(
+            m, duration_s, lift_command=lever, payload_kg=float(p), initial_boom_angle_rad=None
+        )
+        for m, p in zip(machines, payloads_kg, strict=True)
+    ]
+    result = []
+    for m, truth in zip(machines, _simulate(machines, inputs), strict=True):
+        target = m.boom_angle_min_rad + 0.98 * (m.boom_angle_max_rad - m.boom_angle_min_rad)
+        reached = np.flatnonzero(truth["boom_angle_rad"] >= target)
+        result.append(truth["t_s"][reached[0]] - onset_s if reached.size else float("nan"))
+    return np.asarray(result, dtype=float)
+
+
+def carry_angle_rad(machine: Machine) -> float:
+    """Carry height: 15 % of the boom range above the lower stop."""
+    return machine.boom_angle_min_rad + 0.15 * (
+        machine.boom_angle_max_rad - machine.boom_angle_min_rad
+    )
+
+
+def driving_inputs(
+    machine: Machine, payload_kg: float, duration_s: float, bss: bool, seed: int
+) -> SessionInputs:
+    """Driving straight at constant speed over a rough road, boom held at carry height."""
+    n = int(round(duration_s * FS_HZ))
+    distance = np.arange(n) / FS_HZ * DRIVING_SPEED_M_S
+    front, rear = scenarios.road_profile(distance, machine.wheelbase_m, np.random.default_rng(seed))
+    return constant_inputs(
+        machine,
+        duration_s,
+        vehicle_speed_m_s=np.full(n, DRIVING_SPEED_M_S),
+        road_front_m=front,
+        road_rear_m=rear,
+        bss_engaged=np.full(n, bss),
+        payload_kg=payload_kg,
+        initial_boom_angle_rad=carry_angle_rad(machine),
+    )
+
+
+def zero_crossing_periods_s(angle_rad: np.ndarray, t_s: np.ndarray) -> np.ndarray:
+    """Periods between upward zero crossings of an oscillation about its final value."""
+    x = np.asarray(angle_rad) - np.mean(angle_rad[-len(angle_rad) // 4 :])
+    up = t_s[1:][(x[:-1] < 0) & (x[1:] >= 0)]
+    return np.diff(up)
+
+
+@dataclass(frozen=True)
+class BssResponse:
+    """Free boom oscillation on the boom suspension after a bump under the front axle."""
+
+    period_s: float  # median of the first (up to three) periods; NaN if none completes
+    n_periods: int  # full periods (< 3 s) before friction stops the oscillation
+    amplitude_deg: float
+    period_frictionless_s: float  # the same with seal and pin friction switched off
+
+
+BUMP_HEIGHT_M = 0.10  # a 10 cm stone/pothole edge, 0.3 s under the front tyres
+BUMP_AT_S = 3.0
+
+
+def bss_inputs(machine: Machine, payload_kg: float, duration_s: float = 12.0) -> SessionInputs:
+    """Standing, boom at carry height, BSS engaged, one bump under the front axle."""
+    n = int(round(duration_s * FS_HZ))
+    t = np.arange(n) / FS_HZ
+    window = (t > BUMP_AT_S) & (t < BUMP_AT_S + 0.3)
+    bump = np.where(window, BUMP_HEIGHT_M * np.sin(np.pi * (t - BUMP_AT_S) / 0.3) ** 2, 0.0)
+    return constant_inputs(
+        machine,
+        duration_s,
+        payload_kg=payload_kg,
+        bss_engaged=np.ones(n, dtype=bool),
+        road_front_m=bump,
+        initial_boom_angle_rad=carry_angle_rad(machine),
+    )
+
+
+def bss_responses(machines: Sequence[Machine], payloads_kg: Sequence[float]) -> list[BssResponse]:
+    """Time the boom mode after a bump, with friction (as built) and without."""
+    inputs = [bss_inputs(m, float(p)) for m, p in zip(machines, payloads_kg, strict=True)]
+    with_friction = _simulate(machines, inputs)
+    frictionless = _simulate(machines, inputs, simulation.SimulationOptions(friction=False))
+    result = []
+    for real, free in zip(with_friction, frictionless, strict=True):
+        after = real["t_s"] > BUMP_AT_S + 0.3
+        periods = zero_crossing_periods_s(real["boom_angle_rad"][after], real["t_s"][after])
+        free_periods = zero_crossing_periods_s(free["boom_angle_rad"][after], free["t_s"][after])
+        result.append(
+            BssResponse(
+                period_s=float(np.median(periods[:3])) if periods.size else float("nan"),
+                n_periods=int(np.sum(periods < 3.0)),
+                amplitude_deg=float(np.degrees(np.ptp(real["boom_angle_rad"][after])) / 2.0),
+                period_frictionless_s=(
+                    float(np.median(free_periods[:5])) if free_periods.size else float("nan")
+                ),
+            )
+        )
+    return result
+
+
+def _ripple_pct(pressure_pa: np.ndarray) -> float:
+    """Half the 2-98 % range of a pressure signal, in % of its median."""
+    low, high = np.percentile(pressure_pa, [2, 98])
+    return float(100.0 * (high - low) / 2.0 / np.median(pressure_pa))
+
+
+def driving_ripple_pct(
+    machines: Sequence[Machine],
+    payloads_kg: Sequence[float],
+    duration_s: float = 40.0,
+    seed: int = 0,
+) -> list[dict[str, float]]:
+    """Head-pressure ripple at the sensor while driving on a rough road, BSS on and off."""
+    pairs = [(m, float(p)) for m, p in zip(machines, payloads_kg, strict=True)]
+    inputs = [
+        driving_inputs(m, p, duration_s, bss, seed) for m, p in pairs for bss in (True, False)
+    ]
+    truths = _simulate([m for m, _ in pairs for _ in (0, 1)], inputs)
+    result = []
+    for on, off in zip(truths[0::2], truths[1::2], strict=True):
+        result.append(
+            {
+                "bss_on": _ripple_pct(on["head_sensor_pressure_pa"][on["t_s"] > 3.0]),
+                "bss_off": _ripple_pct(off["head_sensor_pressure_pa"][off["t_s"] > 3.0]),
+            }
+        )
+    return result
+
+
+def energy_residual_fraction(machine: Machine, lossless: bool) -> float:
+    """Largest energy-balance residual over a lift, as a fraction of the hydraulic work in."""
+    n = int(round(4.0 * FS_HZ))
+    lever = np.r_[np.zeros(int(FS_HZ / 2)), np.full(n - int(FS_HZ / 2), 0.7)]
+    inputs = constant_inputs(
+        machine,
+        4.0,
+        lift_command=lever,
+        payload_kg=machine.rated_payload_kg / 2,
+        initial_boom_angle_rad=-0.3,
+    )
+    options = (
+        simulation.SimulationOptions(
+            friction=False, damping=False, restrictor=False, hose_losses=False
+        )
+        if lossless
+        else simulation.SimulationOptions()
+    )
+    r = _simulate([machine], [inputs], options)[0]
+    stored = r["kinetic_energy_j"] + r["potential_energy_j"] + r["compliance_energy_j"]
+    supplied = r["hydraulic_work_j"] + r["external_work_j"] - r["dissipated_energy_j"]
+    residual = (stored - stored[0]) - (supplied - supplied[0])
+    return float(np.max(np.abs(residual)) / abs(r["hydraulic_work_j"][-1]))
+
+
+def fleet_checks(names: Sequence[str]) -> dict[str, dict]:
+    """Every check for every named machine, batched across machines, as plain dicts."""
+    machines = [fleet.get_machine(n) for n in names]
+    rated = [m.rated_payload_kg for m in machines]
+    empty = static_head_pressure_mpa(machines, [0.0] * len(machines))
+    full = static_head_pressure_mpa(machines, rated)
+    bss = bss_responses(machines, rated)
+    ripple = driving_ripple_pct(machines, rated)
+    raise_s = raise_times_s(machines, rated)
+    return {
+        "static_head_pressure_mpa": {
+            m.name: {"empty": float(e), "full": float(f)}
+            for m, e, f in zip(machines, empty, full, strict=True)
+        },
+        "bss_period_s": {m.name: b.period_s for m, b in zip(machines, bss, strict=True)},
+        "bss_cycles": {m.name: b.n_periods for m, b in zip(machines, bss, strict=True)},
+        "bss_amplitude_deg": {m.name: b.amplitude_deg for m, b in zip(machines, bss, strict=True)},
+        "bss_period_frictionless_s": {
+            m.name: b.period_frictionless_s for m, b in zip(machines, bss, strict=True)
+        },
+        "raise_time_s": {m.name: float(r) for m, r in zip(machines, raise_s, strict=True)},
+        "driving_ripple_pct": {m.name: r for m, r in zip(machines, ripple, strict=True)},
+    }
+
+
+# physics.md's figures the checks are compared with (the reference, not our results)
+PHYSICS_MD_BSS_PERIOD_S = 1.25  # L120H-class; the thesis's ACF peak at lag 50 at 40 Hz
+PHYSICS_MD_RAISE_TIME_S = (5.0, 6.5)  # full raise, loaded, high idle [L/M]
+PHYSICS_MD_DRIVING_RIPPLE_PCT = (10.0, 30.0)  # dp/p ~ vertical bucket accel / g, 1-3 m/s2 [L]

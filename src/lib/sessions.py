@@ -1,0 +1,305 @@
+"""Generate the simulated fleet's weighing sessions as raw CAN logs (the ``simulate`` stage).
+
+Plans (``lib.scenarios``) -> truth (``lib.simulation``) -> sensor streams (``lib.sensors``) ->
+frames and log files (``lib.can``). Sessions are integrated in batches and written one file
+each as soon as a batch is done, so memory stays bounded however large the fleet is; batches
+run in parallel worker processes.
+
+Outputs, under ``raw_dir`` (what a real machine would give, read by the decode stage):
+``logs/<log_id>.<suffix>``, ``fleet.dbc``, ``manifest.csv`` and ``machines.csv``; under
+``truth_dir`` (the simulator's ground truth, read by no downstream stage):
+``<log_id>.parquet`` with the true states at ``truth_hz`` and ``manifest.csv``.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+import shutil
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from lib import can, fleet, scenarios, sensors, simulation
+
+LOG_SUFFIXES = (".log", ".log.gz", ".asc", ".blf")
+EPOCH_START_S = 1_700_000_000.0  # 2023-11-14: where the first machine's first log starts
+GAP_BETWEEN_SESSIONS_S = 300.0  # logger off between sessions (weighbridge trips etc.)
+TRUTH_KEYS = (
+    "t_s",
+    "boom_angle_rad",
+    "boom_angle_abs_rad",
+    "boom_rate_rad_s",
+    "boom_acc_rad_s2",
+    "bucket_angle_abs_rad",
+    "body_pitch_rad",
+    "body_roll_rad",
+    "head_pressure_pa",
+    "rod_pressure_pa",
+    "head_sensor_pressure_pa",
+    "rod_sensor_pressure_pa",
+    "accumulator_pressure_pa",
+    "cylinder_force_n",
+    "lift_flow_m3_s",
+    "engine_speed_rpm",
+    "vehicle_speed_m_s",
+    "bss_engaged",
+    "payload_kg",
+)
+
+
+@dataclass(frozen=True)
+class FleetConfig:
+    """What to generate: the ``simulate`` section of ``params.yaml``."""
+
+    machines: tuple[str, ...]
+    hours_per_machine: float
+    session_s: tuple[float, float]
+    n_payloads: int
+    hours_overrides: Mapping[str, float] = field(default_factory=dict)
+    include_fig34: bool = True
+    scenario_weights: Mapping[str, float] | None = None
+    step_hz: float = 1000.0
+    out_hz: float = 250.0
+    truth_hz: float = 40.0
+    log_suffix: str = ".log"
+    batch_size: int = 32
+    workers: int = 2
+    frame_loss_rate: float = 1e-4
+
+    def __post_init__(self) -> None:
+        for name in self.machines:
+            fleet.get_machine(name)  # clear error for an unknown machine
+        unknown = set(self.hours_overrides) - set(self.machines)
+        if unknown:
+            raise ValueError(f"hours_overrides names machines not in machines: {sorted(unknown)}")
+        if self.log_suffix not in LOG_SUFFIXES:
+            raise ValueError(f"log_suffix must be one of {LOG_SUFFIXES}, not {self.log_suffix!r}")
+        for name in ("batch_size", "workers"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1")
+        if not 0.0 <= self.frame_loss_rate < 1.0:
+            raise ValueError("frame_loss_rate must be in [0, 1)")
+        if self.truth_hz <= 0 or self.out_hz < self.truth_hz:
+            raise ValueError("truth_hz must be positive and at most out_hz")
+
+    @classmethod
+    def from_params(cls, section: Mapping[str, Any]) -> FleetConfig:
+        """Build from the ``simulate`` section of ``params.yaml`` (unknown keys are an error)."""
+        known = set(cls.__dataclass_fields__)
+        unknown = set(section) - known
+        if unknown:
+            raise ValueError(f"unknown simulate parameters: {sorted(unknown)}")
+        values = dict(section)
+        values["machines"] = tuple(values["machines"])
+        values["session_s"] = tuple(values["session_s"])
+        values["hours_overrides"] = dict(values.get("hours_overrides") or {})
+        return cls(**values)
+
+    def hours_for(self, machine: str) -> float:
+        """Hours of sessions planned for one machine."""
+        return float(self.hours_overrides.get(machine, self.hours_per_machine))
+
+
+def plan_sessions(config: FleetConfig, seed: int) -> list[scenarios.SessionPlan]:
+    """Every session of the fleet, in machine order; per machine, as ``scenarios.plan_fleet``."""
+    plans: list[scenarios.SessionPlan] = []
+    for name in config.machines:
+        plans.extend(
+            scenarios.plan_fleet(
+                [name],
+                hours_per_machine=config.hours_for(name),
+                session_s=config.session_s,
+                n_payloads=config.n_payloads,
+                seed=seed,
+                scenario_weights=config.scenario_weights,
+                include_fig34=config.include_fig34 and name == "L60H",
+            )
+        )
+    return plans
+
+
+def start_epochs_s(plans: Sequence[scenarios.SessionPlan]) -> dict[str, float]:
+    """Deterministic wall-clock start of each log: machines one after another, sessions in order."""
+    starts: dict[str, float] = {}
+    clock = EPOCH_START_S
+    for plan in plans:
+        starts[plan.log_id] = round(clock, 6)
+        clock += plan.inputs.duration_s + GAP_BETWEEN_SESSIONS_S
+    return starts
+
+
+def batches(
+    plans: Sequence[scenarios.SessionPlan], batch_size: int, workers: int = 1
+) -> list[list[scenarios.SessionPlan]]:
+    """Sessions of any machines grouped for vectorized integration.
+
+    Similar lengths go together (less padding); at least ``workers`` batches when there are
+    that many sessions, each at most ``batch_size`` and all about the same size.
+    """
+    ordered = sorted(plans, key=lambda p: (p.inputs.n_steps, p.log_id))
+    if not ordered:
+        return []
+    n_batches = min(len(ordered), max(workers, math.ceil(len(ordered) / batch_size)))
+    size = math.ceil(len(ordered) / n_batches)
+    return [ordered[i : i + size] for i in range(0, len(ordered), size)]
+
+
+def truth_table(truth: Mapping[str, np.ndarray], out_hz: float, truth_hz: float) -> pd.DataFrame:
+    """The kept truth signals, decimated from ``out_hz`` to ``truth_hz`` by sampling."""
+    step = max(1, int(round(out_hz / truth_hz)))
+    columns = {key: np.asarray(truth[key])[::step] for key in TRUTH_KEYS if key in truth}
+    return pd.DataFrame(columns)
+
+
+@dataclass(frozen=True)
+class _BatchJob:
+    plans: list[scenarios.SessionPlan]
+    config: FleetConfig
+    raw_dir: Path
+    truth_dir: Path
+    starts: dict[str, float]
+
+
+def _run_batch(job: _BatchJob) -> list[dict[str, Any]]:
+    """Integrate one batch, then write each session's log and truth file; manifest rows back."""
+    config = job.config
+    machines = [fleet.get_machine(p.machine) for p in job.plans]
+    inputs = [p.inputs for p in job.plans]
+    truths = simulation.simulate_truth(
+        machines, inputs, step_hz=config.step_hz, out_hz=config.out_hz
+    )
+    suite_config = sensors.SuiteConfig()
+    bus = replace(suite_config.bus, frame_loss_rate=config.frame_loss_rate)
+    suite_config = replace(suite_config, bus=bus)
+    suite = sensors.SensorSuite(suite_config)
+    database = can.build_database()
+    rows = []
+    for plan, truth in zip(job.plans, truths, strict=True):
+        output = suite.simulate(truth, seed=plan.seed, oil_temp_c=plan.inputs.oil_temperature_c)
+        frames = can.encode_streams(output.streams, database, start_epoch_s=job.starts[plan.log_id])
+        log_path = job.raw_dir / "logs" / f"{plan.log_id}{config.log_suffix}"
+        can.write_log(log_path, frames)
+        truth_path = job.truth_dir / f"{plan.log_id}.parquet"
+        truth_table(truth, config.out_hz, config.truth_hz).to_parquet(truth_path, index=False)
+        rows.append(
+            {
+                "log_id": plan.log_id,
+                "machine": plan.machine,
+                "file": str(log_path.relative_to(job.raw_dir)),
+                "weighbridge_payload_kg": round(float(plan.weighbridge_payload_kg), 1),
+                "true_payload_kg": round(float(plan.inputs.payload_kg), 3),
+                "scenario": plan.scenario,
+                "tags": ";".join(plan.tags),
+                "calibration": bool(plan.calibration),
+                "seed": int(plan.seed),
+                "duration_s": round(plan.inputs.duration_s, 3),
+                "start_epoch_s": job.starts[plan.log_id],
+                "n_frames": int(frames.timestamp_us.shape[0]),
+            }
+        )
+    return rows
+
+
+MANIFEST_COLUMNS = [
+    "log_id",
+    "machine",
+    "file",
+    "weighbridge_payload_kg",
+    "true_payload_kg",
+    "scenario",
+    "tags",
+    "calibration",
+    "seed",
+    "duration_s",
+    "start_epoch_s",
+    "n_frames",
+]
+
+
+@dataclass
+class GenerationReport:
+    """What ``generate`` did: the manifest and how fast."""
+
+    manifest: pd.DataFrame
+    simulated_s: float
+    wall_s: float
+
+    @property
+    def realtime_factor(self) -> float:
+        """Simulated seconds per wall-clock second for the whole generation."""
+        return self.simulated_s / self.wall_s
+
+
+def machine_table(names: Sequence[str]) -> pd.DataFrame:
+    """The machine facts later stages need (a user supplies the same table for real machines)."""
+    rows = []
+    for name in names:
+        m = fleet.get_machine(name)
+        rows.append(
+            {
+                "machine": m.name,
+                "full_scale_load_kg": m.full_scale_load_kg,
+                "rated_payload_kg": m.rated_payload_kg,
+                "linkage": m.linkage,
+                "operating_mass_kg": m.operating_mass_kg,
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def generate(
+    config: FleetConfig,
+    seed: int,
+    raw_dir: Path,
+    truth_dir: Path,
+    progress: Callable[[str], None] | None = print,
+) -> GenerationReport:
+    """Plan, integrate and write the whole fleet; returns the manifest and the timing."""
+    started = time.perf_counter()
+    raw_dir, truth_dir = Path(raw_dir), Path(truth_dir)
+    for stale in (raw_dir, truth_dir):  # a rerun must not leave logs of an earlier plan behind
+        if stale.exists():
+            shutil.rmtree(stale)
+    (raw_dir / "logs").mkdir(parents=True)
+    truth_dir.mkdir(parents=True)
+    plans = plan_sessions(config, seed)
+    starts = start_epochs_s(plans)
+    jobs = [
+        _BatchJob(batch, config, raw_dir, truth_dir, starts)
+        for batch in batches(plans, config.batch_size, config.workers)
+    ]
+    simulated_s = float(sum(p.inputs.duration_s for p in plans))
+    if progress:
+        progress(
+            f"{len(plans)} sessions, {simulated_s / 3600:.2f} h on {len(config.machines)} "
+            f"machines, {len(jobs)} batches on {config.workers} worker(s)"
+        )
+    rows: list[dict[str, Any]] = []
+    if config.workers == 1:
+        results: Iterable[list[dict[str, Any]]] = map(_run_batch, jobs)
+        for done, batch_rows in enumerate(results, start=1):
+            rows.extend(batch_rows)
+            _report(progress, done, len(jobs), started)
+    else:
+        context = multiprocessing.get_context("spawn")
+        with context.Pool(config.workers) as pool:
+            for done, batch_rows in enumerate(pool.imap_unordered(_run_batch, jobs), start=1):
+                rows.extend(batch_rows)
+                _report(progress, done, len(jobs), started)
+    manifest = pd.DataFrame(rows).sort_values("log_id").reset_index(drop=True)
+    can.write_dbc(raw_dir / "fleet.dbc")
+    manifest[MANIFEST_COLUMNS].to_csv(raw_dir / "manifest.csv", index=False)
+    machine_table(config.machines).to_csv(raw_dir / "machines.csv", index=False)
+    manifest.to_csv(truth_dir / "manifest.csv", index=False)
+    return GenerationReport(manifest, simulated_s, time.perf_counter() - started)
+
+
+def _report(progress: Callable[[str], None] | None, done: int, total: int, started: float) -> None:
+    if progress:
+        progress(f"  batch {done}/{total} done after {time.perf_counter() - started:.1f} s")
