@@ -60,7 +60,7 @@ lab: env
 	$(BIN)/jupyter lab --ip=127.0.0.1 --no-browser --notebook-dir=.
 
 bench: env
-	$(BIN)/python -m benchmarks.run
+	$(BIN)/python benchmarks/run.py $(BENCH)
 
 clean-env:
 	rm -rf $(VENV)

@@ -5,10 +5,11 @@ seed: 20240611
 
 simulate:
   machines: [L60H, L90H, L120H, L150H, L180H, L220H, L260H, L350H]
-  hours_per_machine: 0.25 # per machine, calibration sessions included
-  hours_overrides: {L120H: 0.5} # the thesis's L120H had the most data (3.2)
-  session_s: [120.0, 300.0] # session length range
-  n_payloads: 8 # distinct payload levels per machine, 0 kg included
+  hours_per_machine: 0.3 # per machine, calibration sessions included
+  hours_overrides: {L120H: 0.9} # the thesis's L120H had the most data (3.2)
+  session_s: [60.0, 180.0] # session length range
+  n_payloads: 6 # distinct payload levels per machine, 0 kg included
+  n_payloads_overrides: {L120H: 13} # fine-tuning curves need 1..12+ L120H payloads (4.3)
   include_fig34: true # the thesis's Figure 3.4 session (L60H, 3 636 kg, 3 lifts at idle)
   scenario_weights: null # null: lib.scenarios.DEFAULT_SCENARIO_WEIGHTS
   step_hz: 500.0 # integration step of the truth model (thesis profile: 1000)

@@ -4,4 +4,5 @@ simulate:
   hours_overrides: {L120H: 0.06}
   session_s: [40.0, 60.0]
   n_payloads: 3
+  n_payloads_overrides: {L120H: 3}
   batch_size: 16

@@ -5,5 +5,6 @@ simulate:
   hours_overrides: {L120H: 3.0}
   session_s: [180.0, 600.0]
   n_payloads: 14
+  n_payloads_overrides: {L120H: 16}
   workers: 8
   step_hz: 1000.0

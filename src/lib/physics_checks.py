@@ -124,10 +124,10 @@ def zero_crossing_periods_s(angle_rad: np.ndarray, t_s: np.ndarray) -> np.ndarra
 class BssResponse:
     """Free boom oscillation on the boom suspension after a bump under the front axle."""
 
-    period_s: float  # median of the first (up to three) periods; NaN if none completes
-    n_periods: int  # full periods (< 3 s) before friction stops the oscillation
-    amplitude_deg: float
-    period_frictionless_s: float  # the same with seal and pin friction switched off
+    period_s: float  # natural period of the boom mode: free response, seal/pin friction off
+    cycles_with_friction: int  # full periods (< 3 s) that survive physics.md's friction
+    amplitude_deg: float  # half peak-to-peak boom angle after the bump, friction on
+    amplitude_frictionless_deg: float
 
 
 BUMP_HEIGHT_M = 0.10  # a 10 cm stone/pothole edge, 0.3 s under the front tyres
@@ -162,11 +162,11 @@ def bss_responses(machines: Sequence[Machine], payloads_kg: Sequence[float]) -> 
         free_periods = zero_crossing_periods_s(free["boom_angle_rad"][after], free["t_s"][after])
         result.append(
             BssResponse(
-                period_s=float(np.median(periods[:3])) if periods.size else float("nan"),
-                n_periods=int(np.sum(periods < 3.0)),
+                period_s=float(np.median(free_periods[:5])) if free_periods.size else float("nan"),
+                cycles_with_friction=int(np.sum(periods < 3.0)),
                 amplitude_deg=float(np.degrees(np.ptp(real["boom_angle_rad"][after])) / 2.0),
-                period_frictionless_s=(
-                    float(np.median(free_periods[:5])) if free_periods.size else float("nan")
+                amplitude_frictionless_deg=float(
+                    np.degrees(np.ptp(free["boom_angle_rad"][after])) / 2.0
                 ),
             )
         )
@@ -242,10 +242,12 @@ def fleet_checks(names: Sequence[str]) -> dict[str, dict]:
             for m, e, f in zip(machines, empty, full, strict=True)
         },
         "bss_period_s": {m.name: b.period_s for m, b in zip(machines, bss, strict=True)},
-        "bss_cycles": {m.name: b.n_periods for m, b in zip(machines, bss, strict=True)},
-        "bss_amplitude_deg": {m.name: b.amplitude_deg for m, b in zip(machines, bss, strict=True)},
-        "bss_period_frictionless_s": {
-            m.name: b.period_frictionless_s for m, b in zip(machines, bss, strict=True)
+        "bss_cycles_with_friction": {
+            m.name: b.cycles_with_friction for m, b in zip(machines, bss, strict=True)
+        },
+        "bss_amplitude_deg": {
+            m.name: {"friction": b.amplitude_deg, "frictionless": b.amplitude_frictionless_deg}
+            for m, b in zip(machines, bss, strict=True)
         },
         "raise_time_s": {m.name: float(r) for m, r in zip(machines, raise_s, strict=True)},
         "driving_ripple_pct": {m.name: r for m, r in zip(machines, ripple, strict=True)},

@@ -62,6 +62,7 @@ class FleetConfig:
     session_s: tuple[float, float]
     n_payloads: int
     hours_overrides: Mapping[str, float] = field(default_factory=dict)
+    n_payloads_overrides: Mapping[str, int] = field(default_factory=dict)
     include_fig34: bool = True
     scenario_weights: Mapping[str, float] | None = None
     step_hz: float = 1000.0
@@ -75,9 +76,10 @@ class FleetConfig:
     def __post_init__(self) -> None:
         for name in self.machines:
             fleet.get_machine(name)  # clear error for an unknown machine
-        unknown = set(self.hours_overrides) - set(self.machines)
-        if unknown:
-            raise ValueError(f"hours_overrides names machines not in machines: {sorted(unknown)}")
+        for name in ("hours_overrides", "n_payloads_overrides"):
+            unknown = set(getattr(self, name)) - set(self.machines)
+            if unknown:
+                raise ValueError(f"{name} names machines not in machines: {sorted(unknown)}")
         if self.log_suffix not in LOG_SUFFIXES:
             raise ValueError(f"log_suffix must be one of {LOG_SUFFIXES}, not {self.log_suffix!r}")
         for name in ("batch_size", "workers"):
@@ -99,11 +101,16 @@ class FleetConfig:
         values["machines"] = tuple(values["machines"])
         values["session_s"] = tuple(values["session_s"])
         values["hours_overrides"] = dict(values.get("hours_overrides") or {})
+        values["n_payloads_overrides"] = dict(values.get("n_payloads_overrides") or {})
         return cls(**values)
 
     def hours_for(self, machine: str) -> float:
         """Hours of sessions planned for one machine."""
         return float(self.hours_overrides.get(machine, self.hours_per_machine))
+
+    def n_payloads_for(self, machine: str) -> int:
+        """Distinct payload levels planned for one machine (0 kg included)."""
+        return int(self.n_payloads_overrides.get(machine, self.n_payloads))
 
 
 def plan_sessions(config: FleetConfig, seed: int) -> list[scenarios.SessionPlan]:
@@ -115,7 +122,7 @@ def plan_sessions(config: FleetConfig, seed: int) -> list[scenarios.SessionPlan]
                 [name],
                 hours_per_machine=config.hours_for(name),
                 session_s=config.session_s,
-                n_payloads=config.n_payloads,
+                n_payloads=config.n_payloads_for(name),
                 seed=seed,
                 scenario_weights=config.scenario_weights,
                 include_fig34=config.include_fig34 and name == "L60H",
