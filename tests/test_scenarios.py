@@ -11,18 +11,7 @@ from hypothesis import strategies as st
 
 from lib import scenarios as sc
 
-ARRAY_FIELDS = (
-    "lift_command",
-    "bucket_tilt_rad",
-    "engine_speed_rpm",
-    "vehicle_speed_m_s",
-    "vehicle_accel_m_s2",
-    "terrain_pitch_rad",
-    "terrain_roll_rad",
-    "road_front_m",
-    "road_rear_m",
-    "bss_engaged",
-)
+ARRAY_FIELDS = sc.ARRAY_FIELDS
 MOVING = {"driving", "accel_brake", "incline"}
 
 

@@ -94,3 +94,16 @@ def test_start_epochs_increase_without_overlap() -> None:
     ordered = [starts[p.log_id] for p in plans]
     ends = [starts[p.log_id] + p.inputs.duration_s for p in plans]
     assert all(e <= s for e, s in zip(ends[:-1], ordered[1:], strict=True))
+
+
+def test_batches_cover_every_session_once_within_the_size_limit() -> None:
+    config = sessions.FleetConfig.from_params(
+        {**TINY, "machines": ["L60H", "L120H"], "hours_per_machine": 0.05}
+    )
+    plans = sessions.plan_sessions(config, 3)
+    for batch_size, workers in [(64, 2), (2, 2), (3, 1), (1, 4)]:
+        groups = sessions.batches(plans, batch_size, workers)
+        ids = sorted(p.log_id for g in groups for p in g)
+        assert ids == sorted(p.log_id for p in plans)
+        assert max(len(g) for g in groups) <= max(batch_size, -(-len(plans) // workers))
+        assert len(groups) >= min(workers, len(plans))

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from lib.fleet import get_machine
-from lib.scenarios import SessionInputs
+from lib.scenarios import ARRAY_FIELDS, SessionInputs
 from lib.simulation import SimulationOptions, hose_loss_pa, simulate_truth
 
 G_M_S2 = 9.81
@@ -337,7 +337,7 @@ def test_rates_are_derivatives_of_absolute_angles(l120h) -> None:
         (lambda s: [dataclasses.replace(s, payload_kg=1e6)], "payload_kg"),
         (
             lambda s: [
-                dataclasses.replace(s, **{f: np.asarray(getattr(s, f))[:0] for f in _ARRAY_FIELDS})
+                dataclasses.replace(s, **{f: np.asarray(getattr(s, f))[:0] for f in ARRAY_FIELDS})
             ],
             "duration",
         ),
@@ -356,17 +356,3 @@ def test_bad_rates_raise(l120h) -> None:
         simulate_truth(l120h, [s], step_hz=200.0)
     with pytest.raises(ValueError, match="out_hz"):
         simulate_truth(l120h, [s], out_hz=300.0)
-
-
-_ARRAY_FIELDS = (
-    "lift_command",
-    "bucket_tilt_rad",
-    "engine_speed_rpm",
-    "vehicle_speed_m_s",
-    "vehicle_accel_m_s2",
-    "terrain_pitch_rad",
-    "terrain_roll_rad",
-    "road_front_m",
-    "road_rear_m",
-    "bss_engaged",
-)

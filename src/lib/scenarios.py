@@ -91,6 +91,21 @@ class SessionInputs:
         return self.n_steps / self.fs_hz
 
 
+# the per-sample fields of SessionInputs (all the same length)
+ARRAY_FIELDS = (
+    "lift_command",
+    "bucket_tilt_rad",
+    "engine_speed_rpm",
+    "vehicle_speed_m_s",
+    "vehicle_accel_m_s2",
+    "terrain_pitch_rad",
+    "terrain_roll_rad",
+    "road_front_m",
+    "road_rear_m",
+    "bss_engaged",
+)
+
+
 @dataclass
 class SessionPlan:
     """One weighing session: which machine, what scenario, and its inputs."""

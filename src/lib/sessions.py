@@ -146,13 +146,17 @@ def batches(
 ) -> list[list[scenarios.SessionPlan]]:
     """Sessions of any machines grouped for vectorized integration.
 
-    Similar lengths go together (less padding); at least ``workers`` batches when there are
-    that many sessions, each at most ``batch_size`` and all about the same size.
+    A batch costs about (its longest session) x (per-step overhead), nearly whatever its width,
+    so: with one batch per worker, deal the length-sorted sessions out round-robin (every
+    worker gets the same work); with more batches than workers, keep similar lengths together
+    (less padding) and let the pool balance them. Batches hold at most ``batch_size`` sessions.
     """
     ordered = sorted(plans, key=lambda p: (p.inputs.n_steps, p.log_id))
     if not ordered:
         return []
     n_batches = min(len(ordered), max(workers, math.ceil(len(ordered) / batch_size)))
+    if n_batches <= workers:
+        return [ordered[k::n_batches] for k in range(n_batches)]
     size = math.ceil(len(ordered) / n_batches)
     return [ordered[i : i + size] for i in range(0, len(ordered), size)]
 

@@ -100,7 +100,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lib.fleet import Machine
-from lib.scenarios import SessionInputs
+from lib.scenarios import ARRAY_FIELDS, SessionInputs
 
 GRAVITY_M_S2 = 9.81
 P_ATM_PA = 1.0e5
@@ -435,20 +435,6 @@ def _effective_gravity_arrays(p: dict[str, np.ndarray]) -> tuple[np.ndarray, np.
     return gx, gz
 
 
-_ARRAY_FIELDS = (
-    "lift_command",
-    "bucket_tilt_rad",
-    "engine_speed_rpm",
-    "vehicle_speed_m_s",
-    "vehicle_accel_m_s2",
-    "terrain_pitch_rad",
-    "terrain_roll_rad",
-    "road_front_m",
-    "road_rear_m",
-    "bss_engaged",
-)
-
-
 def _validate(
     machines: list[Machine], inputs: Sequence[SessionInputs], step_hz: float, out_hz: float
 ) -> None:
@@ -464,7 +450,7 @@ def _validate(
         n = s.n_steps
         if n < 2:
             raise ValueError(f"duration: session {i} has {n} samples (zero duration)")
-        for name in _ARRAY_FIELDS:
+        for name in ARRAY_FIELDS:
             arr = np.asarray(getattr(s, name))
             if arr.shape != (n,):
                 raise ValueError(f"{name}: session {i} has shape {arr.shape}, expected ({n},)")
@@ -564,7 +550,7 @@ def simulate_truth(
     # ---- inputs at the input rate, padded (B, n_in)
     P = {
         name: _pad([np.asarray(getattr(s, name), float) for s in inputs], n_in)
-        for name in _ARRAY_FIELDS
+        for name in ARRAY_FIELDS
     }
     gx_in, gz_in = _effective_gravity_arrays(P)
     bss_in = P["bss_engaged"] > 0.5
