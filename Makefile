@@ -57,7 +57,7 @@ format: env
 	$(BIN)/ruff check --fix src tests benchmarks
 
 lab: env
-	$(BIN)/jupyter lab --ip=127.0.0.1 --no-browser --notebook-dir=.
+	$(BIN)/jupyter lab --ip=127.0.0.1 --no-browser --notebook-dir=. $(if $(filter 0,$(shell id -u)),--allow-root,)
 
 bench: env
 	$(BIN)/python benchmarks/run.py $(BENCH)
