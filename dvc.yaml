@@ -32,3 +32,28 @@ stages:
     metrics:
       - reports/metrics/simulate.json:
           cache: false
+
+  decode:
+    cmd: python -m lib.stage decode
+    deps:
+      - notebooks/01_decode.ipynb
+      - src/lib/stage.py
+      - src/lib/can.py
+      - src/lib/decode.py
+      - src/lib/figures.py
+      - ${decode.raw_dir}
+    params:
+      - decode
+    outs:
+      - data/decoded
+      - reports/executed/01_decode.ipynb:
+          cache: false
+      - reports/01_decode.html:
+          cache: false
+      - reports/figures/decode:
+          cache: false
+      - reports/timing/decode.json:
+          cache: false
+    metrics:
+      - reports/metrics/decode.json:
+          cache: false

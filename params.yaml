@@ -19,3 +19,22 @@ simulate:
   batch_size: 64 # at most this many sessions integrated together (vectorized)
   workers: 2 # parallel processes
   frame_loss_rate: 1.0e-4 # CAN frames that never reach the logger
+
+decode:
+  raw_dir: data/raw # logs, DBC, manifest.csv, machines.csv; point at your own (README)
+  dbc: fleet.dbc # file name inside raw_dir
+  rate_hz: 40.0 # the thesis's sample rate: every signal on one grid
+  method: linear # linear interpolation at the grid instants, or zoh (zero-order hold)
+  max_gap_s: 0.25 # a signal silent for longer is a gap: NaN + gap mask, never interpolated
+  signals: # feature (SI) <- DBC message and signal; another DBC needs only this table
+    roll_angle_rad: {message: SSI2_BODY, signal: RollAngle}
+    pitch_angle_rad: {message: SSI2_BODY, signal: PitchAngle}
+    pitch_velocity_rad_s: {message: ARI_BODY, signal: PitchRate}
+    pitch_acceleration_rad_s2: {message: ANGACC_BODY, signal: PitchAngAcc}
+    linear_acceleration_m_s2: {message: ACCS_BODY, signal: LongitudinalAcc}
+    tilt_angle_rad: {message: SSI2_TILT, signal: PitchAngle}
+    boom_angle_rad: {message: SSI2_BOOM, signal: PitchAngle}
+    boom_velocity_rad_s: {message: ARI_BOOM, signal: PitchRate}
+    boom_acceleration_rad_s2: {message: ANGACC_BOOM, signal: PitchAngAcc}
+    positive_pressure_pa: {message: HYDP_HEAD, signal: Pressure}
+    negative_pressure_pa: {message: HYDP_ROD, signal: Pressure}

@@ -85,3 +85,20 @@ def reference_comparison(
     ax.legend(fontsize=8)
     fig.tight_layout()
     return fig
+
+
+_DEG = 180.0 / np.pi
+# decoded features in the thesis's units: (column, label, scale from SI)
+DECODED_PANELS: Sequence[tuple[str, str, float]] = (
+    ("roll_angle_rad", "roll [deg]", _DEG),
+    ("pitch_angle_rad", "pitch [deg]", _DEG),
+    ("pitch_velocity_rad_s", "pitch vel. [deg/s]", _DEG),
+    ("pitch_acceleration_rad_s2", "pitch acc. [deg/s²]", _DEG),
+    ("linear_acceleration_m_s2", "lin. acc. [m/s²]", 1.0),
+    ("tilt_angle_rad", "tilt angle [deg]", _DEG),
+    ("boom_angle_rad", "boom angle [deg]", _DEG),
+    ("boom_velocity_rad_s", "boom vel. [deg/s]", _DEG),
+    ("boom_acceleration_rad_s2", "boom acc. [deg/s²]", _DEG),
+    ("positive_pressure_pa", "pos. pressure [bar]", 1e-5),
+    ("negative_pressure_pa", "neg. pressure [bar]", 1e-5),
+)
