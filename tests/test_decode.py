@@ -508,3 +508,33 @@ def test_bring_your_own_logs_asc_renamed_dbc(tmp_path: Path) -> None:
         for f in dec.FEATURES:
             # epoch float stamps carry ~0.2 us rounding; ASC ones are relative
             np.testing.assert_allclose(b[f], a[f], rtol=0, atol=1e-5 * max(1.0, a[f].abs().max()))
+
+
+def test_decode_dataset_writes_index_and_bad_frames_and_clears_stale(tmp_path) -> None:
+    """The index and bad-frame tables land next to the parquet files; old outputs go."""
+    from lib import sessions
+
+    raw = tmp_path / "raw"
+    config = sessions.FleetConfig.from_params(
+        {
+            "machines": ["L60H"],
+            "hours_per_machine": 0.001,
+            "session_s": [30.0, 40.0],
+            "n_payloads": 2,
+            "include_fig34": False,
+            "workers": 1,
+        }
+    )
+    sessions.generate(config, 2, raw, tmp_path / "truth", progress=None)
+    out = tmp_path / "decoded"
+    out.mkdir()
+    (out / "GONE_0001.parquet").write_text("stale")
+    index, bad = dec.decode_dataset(
+        raw, out, dec.mapping_from_params(dec.default_mapping()), progress=None
+    )
+    assert not (out / "GONE_0001.parquet").exists()
+    written = pd.read_csv(out / dec.INDEX_NAME)
+    assert written.log_id.tolist() == index.log_id.tolist()
+    assert pd.read_csv(out / dec.BAD_FRAMES_NAME).log_id.tolist() == bad.log_id.tolist()
+    assert all((out / p).is_file() for p in written.path)
+    assert "true_payload_kg" not in written.columns

@@ -34,6 +34,7 @@ import difflib
 import gzip
 import math
 import re
+import shutil
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -72,6 +73,8 @@ BAD_KINDS: tuple[str, ...] = (
 )
 TEXT_SUFFIXES = (".log", ".log.gz")
 PYTHON_CAN_SUFFIXES = (".asc", ".asc.gz", ".blf")
+INDEX_NAME = "index.csv"  # one row per decoded log, joined with manifest and machine table
+BAD_FRAMES_NAME = "bad_frames.csv"  # one row per log, every bad-input kind counted
 LOG_SUFFIXES = TEXT_SUFFIXES + PYTHON_CAN_SUFFIXES
 CAN_ERR_FLAG = 0x20000000  # SocketCAN: the id of an error frame carries this bit
 CAN_EFF_MASK = 0x1FFFFFFF
@@ -807,7 +810,9 @@ def decode_dataset(
     for spec in specs:  # mapping/DBC errors once, before any log
         msg, sig = _resolve(db, spec)
         si_factor(msg.name, sig.name, sig.unit, spec.feature)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    if out_dir.exists():  # a rerun must not leave tables of logs that are gone
+        shutil.rmtree(out_dir)
+    out_dir.mkdir(parents=True)
     mach = machines.set_index(machines["machine"].astype(str))
     rows, bad_rows, failures = [], [], []
     paths = _manifest_paths(manifest, raw_dir / "logs")
@@ -845,6 +850,8 @@ def decode_dataset(
         )
     index = pd.DataFrame(rows)
     bad_table = pd.DataFrame(bad_rows, columns=["log_id", *BAD_KINDS, "frames"])
+    index.to_csv(out_dir / INDEX_NAME, index=False)
+    bad_table.to_csv(out_dir / BAD_FRAMES_NAME, index=False)
     if progress:
         progress(f"{len(index)} logs decoded to {out_dir}")
     return index, bad_table

@@ -1,0 +1,96 @@
+"""Benchmark: reading and decoding CAN logs, fast path against the python-can/cantools reference.
+
+Generates a small set of simulated logs in a temporary folder, then times, in this process:
+reading (vectorized candump parser vs python-can's LogReader) and decoding (numpy over all frames
+of a message vs cantools per frame, the latter on a slice). Ratios are fast / reference.
+Writes ``benchmarks/results/decode.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULT = ROOT / "benchmarks" / "results" / "decode.json"
+REFERENCE_DECODE_FRAMES = 100_000  # cantools per frame is slow: time it on a slice
+
+
+def _rate(n: int, seconds: float) -> float:
+    return n / seconds if seconds > 0 else float("inf")
+
+
+def main() -> dict:
+    """Time the fast and reference paths on the same logs; write the JSON result."""
+    sys.path.insert(0, str(ROOT / "src"))
+    import cantools
+
+    from lib import can, decode, sessions
+
+    with tempfile.TemporaryDirectory() as tmp:
+        raw = Path(tmp) / "raw"
+        config = sessions.FleetConfig.from_params(
+            {
+                "machines": ["L120H"],
+                "hours_per_machine": 0.05,
+                "session_s": [60.0, 120.0],
+                "n_payloads": 2,
+                "include_fig34": False,
+                "workers": 1,
+            }
+        )
+        sessions.generate(config, 1, raw, Path(tmp) / "truth", progress=None)
+        logs = sorted((raw / "logs").glob("*.log"))
+        db = cantools.database.load_file(str(raw / "fleet.dbc"))
+        specs = decode.mapping_from_params(decode.default_mapping())
+
+        started = time.perf_counter()
+        fast = [decode.read_frames(p)[0] for p in logs]
+        fast_read_s = time.perf_counter() - started
+        started = time.perf_counter()
+        for p in logs:
+            decode.read_frames_reference(p)
+        reference_read_s = time.perf_counter() - started
+        n_frames = sum(len(f.can_id) for f in fast)
+
+        started = time.perf_counter()
+        for frames in fast:
+            decode.decode_signals(frames, db, specs)
+        fast_decode_s = time.perf_counter() - started
+        first = fast[0]
+        count = min(REFERENCE_DECODE_FRAMES, len(first.can_id))
+        sliced = can.Frames(first.timestamp_us[:count], first.can_id[:count], first.data[:count])
+        started = time.perf_counter()
+        decode.decode_signals_reference(sliced, db, specs)
+        reference_decode_s = time.perf_counter() - started
+
+    result = {
+        "benchmark": "decode",
+        "logs": len(logs),
+        "frames": n_frames,
+        "read_frames_per_s": {
+            "fast": _rate(n_frames, fast_read_s),
+            "python_can": _rate(n_frames, reference_read_s),
+        },
+        "decode_frames_per_s": {
+            "vectorized": _rate(n_frames, fast_decode_s),
+            "cantools_per_frame": _rate(count, reference_decode_s),
+        },
+    }
+    result["read_speedup"] = (
+        result["read_frames_per_s"]["fast"] / result["read_frames_per_s"]["python_can"]
+    )
+    result["decode_speedup"] = (
+        result["decode_frames_per_s"]["vectorized"]
+        / result["decode_frames_per_s"]["cantools_per_frame"]
+    )
+    RESULT.parent.mkdir(parents=True, exist_ok=True)
+    RESULT.write_text(json.dumps(result, indent=2) + "\n")
+    return result
+
+
+if __name__ == "__main__":
+    print(json.dumps(main(), indent=2))
