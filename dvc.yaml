@@ -57,3 +57,60 @@ stages:
     metrics:
       - reports/metrics/decode.json:
           cache: false
+
+  autocorrelation:
+    cmd: python -m lib.stage autocorrelation
+    deps:
+      - notebooks/02_autocorrelation.ipynb
+      - src/lib/stage.py
+      - src/lib/autocorrelation.py
+      - src/lib/datasets.py
+      - src/lib/figures.py
+      - src/lib/thesis.py
+      - data/decoded
+    params:
+      - decode.rate_hz
+      - windows.length
+      - autocorrelation
+    outs:
+      - reports/executed/02_autocorrelation.ipynb:
+          cache: false
+      - reports/02_autocorrelation.html:
+          cache: false
+      - reports/figures/autocorrelation:
+          cache: false
+      - reports/timing/autocorrelation.json:
+          cache: false
+    metrics:
+      - reports/metrics/autocorrelation.json:
+          cache: false
+
+  feature_importance:
+    cmd: python -m lib.stage feature_importance
+    deps:
+      - notebooks/03_feature_importance.ipynb
+      - src/lib/stage.py
+      - src/lib/datasets.py
+      - src/lib/models.py
+      - src/lib/training.py
+      - src/lib/importance.py
+      - src/lib/figures.py
+      - src/lib/thesis.py
+      - data/decoded
+    params:
+      - seed
+      - features
+      - windows
+      - feature_importance
+    outs:
+      - reports/executed/03_feature_importance.ipynb:
+          cache: false
+      - reports/03_feature_importance.html:
+          cache: false
+      - reports/figures/feature_importance:
+          cache: false
+      - reports/timing/feature_importance.json:
+          cache: false
+    metrics:
+      - reports/metrics/feature_importance.json:
+          cache: false

@@ -3,6 +3,25 @@
 profile: default
 seed: 20240611
 
+windows: # the 20-step windows every model stage uses (thesis 3.5.2)
+  length: 20
+  stride: 4 # thesis profile: 1
+
+# Sensor features the model stages use, set by hand from 03_feature_importance's
+# recommendation (no stage writes this file): it drops pitch velocity and negative pressure
+# (below 1 % of the baseline MAE and stable across seeds). Thesis: dropped linear and pitch
+# acceleration, which here are not negligible.
+features:
+  - roll_angle_rad
+  - pitch_angle_rad
+  - pitch_acceleration_rad_s2
+  - linear_acceleration_m_s2
+  - tilt_angle_rad
+  - boom_angle_rad
+  - boom_velocity_rad_s
+  - boom_acceleration_rad_s2
+  - positive_pressure_pa
+
 simulate:
   machines: [L60H, L90H, L120H, L150H, L180H, L220H, L260H, L350H]
   hours_per_machine: 0.3 # per machine, calibration sessions included
@@ -38,3 +57,19 @@ decode:
     boom_acceleration_rad_s2: {message: ANGACC_BOOM, signal: PitchAngAcc}
     positive_pressure_pa: {message: HYDP_HEAD, signal: Pressure}
     negative_pressure_pa: {message: HYDP_ROD, signal: Pressure}
+
+autocorrelation:
+  signal: boom_acceleration_rad_s2 # the thesis's Figure 3.5 signal
+  max_lag: 160 # samples at 40 Hz (4 s)
+  figure_machine: L60H
+
+feature_importance:
+  machine: L120H # the thesis developed its models on the L120H (3.2)
+  epochs: 12
+  batch_size: 256
+  learning_rate: 0.001
+  patience: 3
+  train_seeds: [0, 1, 2] # one network per seed
+  shuffle_seeds: [0, 1] # permutation seeds per network
+  shuffle_repeats: 3
+  max_train_windows: 40000 # per epoch (a fresh random subset each epoch)

@@ -1,8 +1,16 @@
 # Smoke profile: every stage end to end in a few minutes (tests and CI use it).
 simulate:
   hours_per_machine: 0.04
-  hours_overrides: {L120H: 0.06}
+  hours_overrides: {L120H: 0.1}
   session_s: [40.0, 60.0]
   n_payloads: 3
   n_payloads_overrides: {L120H: 3}
   batch_size: 16
+windows:
+  stride: 8
+feature_importance:
+  epochs: 2
+  train_seeds: [0]
+  shuffle_seeds: [0]
+  shuffle_repeats: 1
+  max_train_windows: 3000

@@ -1,5 +1,7 @@
 # Thesis profile: the thesis's scale (about 2 h of logs per machine, full model widths,
 # stride 1). Meant for a machine with a GPU and many cores; hours of CPU time otherwise.
+windows:
+  stride: 1
 simulate:
   hours_per_machine: 2.0
   hours_overrides: {L120H: 3.0}

@@ -64,3 +64,13 @@ def test_side_by_side() -> None:
     assert frame.loc["rer1_pct", "difference"] == pytest.approx(90.0 - 84.45)
     assert math.isnan(frame.loc["mape_pct", "this study"])
     assert math.isnan(frame.loc["n", "thesis"])
+
+
+def test_thesis_key_maps_every_decoded_feature() -> None:
+    from lib import decode, thesis
+
+    keys = [thesis.thesis_key(f) for f in decode.FEATURES]
+    assert len(set(keys)) == len(keys) == 11
+    assert set(keys) == set(thesis.THESIS_FEATURE_NAMES) - {"payload_mass"}
+    with pytest.raises(ValueError, match="counterpart"):
+        thesis.thesis_key("oil_temperature_c")

@@ -24,6 +24,7 @@ from typing import Any
 import yaml
 
 KERNEL_NAME = "python3"
+_ANSI = re.compile(r"\x1b\[[0-9;]*m")
 _OFFLINE_MARKER = "<!-- rendered offline by lib.stage: no external scripts -->"
 
 
@@ -256,7 +257,7 @@ def run_stage(stage: str, root: Path | None = None) -> dict[str, Any]:
     if failure is not None:
         raise StageError(
             f"stage {stage!r} failed in cell {failure.exec_count}: {failure.ename}: "
-            f"{failure.evalue}\n{''.join(failure.traceback[-3:])}\n"
+            f"{failure.evalue}\n{_ANSI.sub('', ''.join(failure.traceback[-3:]))}\n"
             f"(executed notebook: {executed}; report: {html})"
         ) from None
     if not metrics.is_file():

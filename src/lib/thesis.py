@@ -241,3 +241,16 @@ def side_by_side(thesis: Mapping[str, float], ours: Mapping[str, float]) -> pd.D
     )
     frame["difference"] = frame["this study"] - frame["thesis"]
     return frame
+
+
+def thesis_key(feature: str) -> str:
+    """The thesis key of one of our SI feature names (``boom_angle_rad`` -> ``boom_angle``)."""
+    for suffix in ("_rad_s2", "_rad_s", "_rad", "_m_s2", "_pa", "_kg"):
+        if feature.endswith(suffix):
+            key = feature[: -len(suffix)]
+            break
+    else:
+        key = feature
+    if key not in THESIS_FEATURE_NAMES:
+        raise ValueError(f"{feature!r} has no counterpart among the thesis's features")
+    return key
