@@ -1,0 +1,390 @@
+"""Mechanical payload model (thesis 3.1): the boom as a homogeneous rod, point payload at the tip.
+
+Coordinates: pivot at the origin, x forward, z up, torques positive when they raise the boom.
+Boom mount ``P_cb = L_cb (cos b, sin b)`` with ``b`` the boom angle *relative to the frame*
+(``boom_angle_rad - pitch_angle_rad``, since the cylinder mounts move with the body); frame mount
+``P_cm = L_cm (-sin phi, -cos phi)`` (eq. 3.15). The cylinder pushes along
+``u = (P_cb - P_cm) / |P_cb - P_cm|`` with force ``F = A_pos p_pos - A_neg p_neg`` (eq. 3.17), so
+its moment arm (``l_cb sin(alpha)`` of eqs. 3.16-3.19) has the closed form
+
+    r_c(b) = L_cb L_cm cos(b + phi) / sqrt(L_cb^2 + L_cm^2 + 2 L_cb L_cm sin(b + phi)).
+
+Torque balance about the pivot with the boom angle ``beta`` *relative to gravity* (IMU angle) and
+angular acceleration ``w'``:
+
+    F r_c(b) = g cos(beta) (m_b L_b / 2 + m_l L_b) + w' (m_b L_b^2 / 3 + m_l L_b^2).
+
+Departure from the thesis: eqs. 3.11-3.12 write the inertial torque as
+``m L^2 w' (cos^2 beta - sin^2 beta)``, which does not follow from 3.9-3.10; the cross product
+``r x (m w' x r)`` is ``m |r|^2 w'``, i.e. the rotational inertia ``I w'`` used here. Inverting
+for ``m_l`` replaces eqs. 3.20-3.21.
+
+Identifiability: with only pressures, angles and known payloads, the balance divided by ``L_b`` is
+
+    m_l (g cos beta + L_b w') = k (p_pos - rho p_neg) h(b) - mu (g cos beta + 2/3 L_b w'),
+    h(b) = cos(b + phi) / sqrt(1 + s sin(b + phi)),
+
+so only ``k = A_pos L_cb L_cm / (L_b sqrt(L_cb^2 + L_cm^2))`` (effective head area referred to
+the tip, m^2), ``rho = A_neg / A_pos``, ``phi``, the mount shape ``s = 2 L_cb L_cm / (L_cb^2 +
+L_cm^2)`` in (0, 1), ``mu = m_b / 2`` (the rod's gravity moment ``m_b L_b / 2`` in units of
+payload x ``L_b``, kg) and ``L_b`` (via the inertia, only if the lifts accelerate) are
+identifiable. ``A_pos``, ``A_neg``, ``L_cb``, ``L_cm`` are not separately: a common length scale
+of the mounts trades against the areas, and the arm is symmetric in ``L_cb <-> L_cm`` (a ratio
+``L_cm / L_cb`` and its inverse fit equally well, hence ``s``). ``rho`` is only weakly
+identifiable when ``p_neg`` barely varies and ``L_b`` when ``w'`` is small vs ``g``: both can be
+held fixed. Standard errors treat the 40 Hz samples as independent, so they are optimistic.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+from filterpy.kalman import KalmanFilter
+from scipy.optimize import least_squares
+
+G_M_S2 = 9.81
+REQUIRED_COLUMNS: tuple[str, ...] = (
+    "boom_angle_rad",
+    "pitch_angle_rad",
+    "boom_acceleration_rad_s2",
+    "positive_pressure_pa",
+    "negative_pressure_pa",
+)
+PARAM_NAMES: tuple[str, ...] = (
+    "effective_area_m2",
+    "area_ratio",
+    "mount_angle_rad",
+    "mount_shape",
+    "boom_tip_mass_kg",
+    "boom_length_m",
+)
+MIN_BOOM_RANGE_RAD = math.radians(3.0)
+MIN_PRESSURE_RANGE_PA = 1.0e4
+MIN_PAYLOAD_SEPARATION_KG = 1.0
+
+
+@dataclass(frozen=True)
+class RodModel:
+    """Physical parameters of the rod-and-point-mass boom model (SI units)."""
+
+    a_pos_m2: float
+    a_neg_m2: float
+    l_cb_m: float
+    l_cm_m: float
+    phi_rad: float
+    m_b_kg: float
+    l_b_m: float
+
+
+def _arm_ratio(lam: float, phi_rad: float, beta_frame_rad: np.ndarray) -> np.ndarray:
+    """Moment arm divided by ``L_cb`` for mount-length ratio ``lam = L_cm / L_cb``."""
+    ang = np.asarray(beta_frame_rad, dtype=float) + phi_rad
+    length2 = 1.0 + lam * lam + 2.0 * lam * np.sin(ang)
+    return lam * np.cos(ang) / np.sqrt(np.maximum(length2, 1e-12))
+
+
+def _arm_shape(shape: float, phi_rad: float, beta_frame_rad: np.ndarray) -> np.ndarray:
+    """Moment arm over ``L_cb L_cm / sqrt(L_cb^2 + L_cm^2)`` for mount shape ``s``."""
+    ang = np.asarray(beta_frame_rad, dtype=float) + phi_rad
+    return np.cos(ang) / np.sqrt(np.maximum(1.0 + shape * np.sin(ang), 1e-12))
+
+
+def cylinder_moment_arm_m(params: RodModel, beta_frame_rad: np.ndarray | float) -> np.ndarray:
+    """Signed moment arm (m) of the cylinder force about the pivot at frame-relative boom angle."""
+    lam = params.l_cm_m / params.l_cb_m
+    return params.l_cb_m * _arm_ratio(lam, params.phi_rad, np.asarray(beta_frame_rad, dtype=float))
+
+
+def payload_kg(
+    params: RodModel,
+    beta_rad: np.ndarray | float,
+    beta_frame_rad: np.ndarray | float,
+    omega_dot_rad_s2: np.ndarray | float,
+    p_pos_pa: np.ndarray | float,
+    p_neg_pa: np.ndarray | float,
+) -> np.ndarray:
+    """Payload (kg) from the torque balance; ``beta`` vs gravity, ``beta_frame`` for cylinder."""
+    beta = np.asarray(beta_rad, dtype=float)
+    wdot = np.asarray(omega_dot_rad_s2, dtype=float)
+    force_n = params.a_pos_m2 * np.asarray(p_pos_pa, float) - params.a_neg_m2 * np.asarray(
+        p_neg_pa, float
+    )
+    torque_nm = force_n * cylinder_moment_arm_m(params, beta_frame_rad)
+    lb = params.l_b_m
+    boom_nm = G_M_S2 * np.cos(beta) * params.m_b_kg * lb / 2 + wdot * params.m_b_kg * lb**2 / 3
+    return (torque_nm - boom_nm) / (lb * (G_M_S2 * np.cos(beta) + lb * wdot))
+
+
+def _payload_identifiable(p: np.ndarray, x: Mapping[str, np.ndarray]) -> np.ndarray:
+    """Payload (kg) from the identifiable parameter vector (order of ``PARAM_NAMES``)."""
+    k, rho, phi, shape, mu, lb = p
+    gcos = G_M_S2 * np.cos(x["beta"])
+    h = _arm_shape(shape, phi, x["beta_frame"])
+    num = k * (x["p_pos"] - rho * x["p_neg"]) * h - mu * (gcos + 2.0 / 3.0 * lb * x["wdot"])
+    return num / (gcos + lb * x["wdot"])
+
+
+def _columns(table: pd.DataFrame) -> dict[str, np.ndarray]:
+    """Model inputs from a decoded table; rows with any NaN input are kept (NaN out)."""
+    missing = [c for c in REQUIRED_COLUMNS if c not in table.columns]
+    if missing:
+        raise ValueError(f"table lacks columns {missing}")
+    beta = table["boom_angle_rad"].to_numpy(float)
+    return {
+        "beta": beta,
+        "beta_frame": beta - table["pitch_angle_rad"].to_numpy(float),
+        "wdot": table["boom_acceleration_rad_s2"].to_numpy(float),
+        "p_pos": table["positive_pressure_pa"].to_numpy(float),
+        "p_neg": table["negative_pressure_pa"].to_numpy(float),
+    }
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """Identifiable parameters (``PARAM_NAMES``), their standard errors and the fit residual."""
+
+    params: dict[str, float]
+    std_errors: dict[str, float]
+    residual_rms_kg: float
+    n_samples: int
+    fixed: tuple[str, ...] = field(default=())
+
+    def vector(self) -> np.ndarray:
+        """Parameters in ``PARAM_NAMES`` order."""
+        return np.array([self.params[n] for n in PARAM_NAMES])
+
+    def predict_kg(self, table: pd.DataFrame) -> np.ndarray:
+        """Payload estimate (kg) per row of a decoded table (NaN where inputs are NaN)."""
+        return _payload_identifiable(self.vector(), _columns(table))
+
+    def rod_model(self, l_cb_m: float | None = None) -> RodModel:
+        """A physical model in the gauge ``L_cb = l_cb_m`` (default ``L_b / 3``), ``L_cm <= L_cb``.
+
+        Any gauge (and the swap ``L_cb <-> L_cm``) gives the same payloads."""
+        p = self.params
+        lb, shape = p["boom_length_m"], p["mount_shape"]
+        lam = (1.0 - math.sqrt(max(1.0 - shape * shape, 0.0))) / shape
+        l_cb = lb / 3.0 if l_cb_m is None else l_cb_m
+        a_pos = p["effective_area_m2"] * lb * math.sqrt(1.0 + lam * lam) / (lam * l_cb)
+        return RodModel(
+            a_pos_m2=a_pos,
+            a_neg_m2=p["area_ratio"] * a_pos,
+            l_cb_m=l_cb,
+            l_cm_m=lam * l_cb,
+            phi_rad=p["mount_angle_rad"],
+            m_b_kg=2.0 * p["boom_tip_mass_kg"],
+            l_b_m=lb,
+        )
+
+
+# Unconstrained coordinates for LM: log k, logit rho, phi, logit s, log mu, log L_b.
+def _to_natural(theta: np.ndarray) -> np.ndarray:
+    """Map unconstrained coordinates to the identifiable parameters."""
+    return np.array(
+        [
+            math.exp(theta[0]),
+            1.0 / (1.0 + math.exp(-theta[1])),
+            theta[2],
+            1.0 / (1.0 + math.exp(-theta[3])),
+            math.exp(theta[4]),
+            math.exp(theta[5]),
+        ]
+    )
+
+
+def _natural_derivative(p: np.ndarray) -> np.ndarray:
+    """Diagonal d(natural)/d(theta) for the delta-method standard errors."""
+    return np.array([p[0], p[1] * (1.0 - p[1]), 1.0, p[3] * (1.0 - p[3]), p[4], p[5]])
+
+
+def _to_theta(p: np.ndarray) -> np.ndarray:
+    """Inverse of ``_to_natural``."""
+    return np.array(
+        [
+            math.log(p[0]),
+            math.log(p[1] / (1.0 - p[1])),
+            p[2],
+            math.log(p[3] / (1.0 - p[3])),
+            math.log(p[4]),
+            math.log(p[5]),
+        ]
+    )
+
+
+def _check_lifts(lifts: Sequence[tuple[pd.DataFrame, float]]) -> list[dict[str, np.ndarray]]:
+    """Validate calibration lifts and return their finite input rows with the known payload."""
+    if len(lifts) < 2:
+        raise ValueError(f"calibration needs two lifts (empty and near full), got {len(lifts)}")
+    masses = np.array([float(m) for _, m in lifts])
+    if np.ptp(masses) < MIN_PAYLOAD_SEPARATION_KG:
+        raise ValueError(
+            "calibration lift missing: all lifts have the same payload "
+            f"({masses.tolist()} kg); need an empty and a near-full lift"
+        )
+    data = []
+    for i, (table, mass_kg) in enumerate(lifts):
+        x = _columns(table)
+        ok = np.all(np.isfinite(np.vstack(list(x.values()))), axis=0)
+        x = {key: v[ok] for key, v in x.items()}
+        if ok.sum() < 10:
+            raise ValueError(f"lift {i}: fewer than 10 finite samples")
+        if np.ptp(x["beta"]) < MIN_BOOM_RANGE_RAD:
+            raise ValueError(
+                f"lift {i} is degenerate: boom angle range "
+                f"{math.degrees(np.ptp(x['beta'])):.2f} deg"
+                f" < {math.degrees(MIN_BOOM_RANGE_RAD):.0f} deg (no boom motion)"
+            )
+        if np.ptp(x["p_pos"]) < MIN_PRESSURE_RANGE_PA:
+            raise ValueError(f"lift {i} is degenerate: constant head pressure")
+        x["mass"] = np.full(ok.sum(), float(mass_kg))
+        data.append(x)
+    return data
+
+
+def fit_calibration(
+    lifts: list[tuple[pd.DataFrame, float]],
+    n_starts: int = 8,
+    seed: int = 0,
+    fixed: Mapping[str, float] | None = None,
+) -> Calibration:
+    """Fit the identifiable parameters to lifts of known payload (LM, multi-start, thesis 3.1.2).
+
+    ``fixed`` holds named parameters (e.g. ``area_ratio``, ``boom_length_m``) at given values.
+    """
+    fixed = dict(fixed or {})
+    unknown = set(fixed) - set(PARAM_NAMES)
+    if unknown:
+        raise ValueError(f"unknown fixed parameters {sorted(unknown)}")
+    data = _check_lifts(lifts)
+    x = {key: np.concatenate([d[key] for d in data]) for key in data[0]}
+    free = np.array([n not in fixed for n in PARAM_NAMES])
+    base = np.zeros(len(PARAM_NAMES))
+    rng = np.random.default_rng(seed)
+    scale_kg = max(float(np.max(np.abs(x["mass"]))), 1.0)
+
+    def full_theta(t_free: np.ndarray) -> np.ndarray:
+        theta = base.copy()
+        theta[free] = t_free
+        return theta
+
+    def residuals(t_free: np.ndarray) -> np.ndarray:
+        r = _payload_identifiable(_to_natural(full_theta(t_free)), x) - x["mass"]
+        return np.where(np.isfinite(r), r, 1e3 * scale_kg)
+
+    best = None
+    for _ in range(max(n_starts, 1)):
+        p0 = np.array(
+            [
+                1.0,
+                rng.uniform(0.2, 0.8),
+                rng.uniform(-math.pi / 2, math.pi / 2),
+                rng.uniform(0.3, 0.95),
+                scale_kg * math.exp(rng.uniform(math.log(0.05), math.log(1.0))),
+                math.exp(rng.uniform(math.log(1.0), math.log(6.0))),
+            ]
+        )
+        for i, name in enumerate(PARAM_NAMES):
+            if name in fixed:
+                p0[i] = fixed[name]
+        # k enters linearly: its least-squares value given the other start values.
+        gcos = G_M_S2 * np.cos(x["beta"])
+        basis = (x["p_pos"] - p0[1] * x["p_neg"]) * _arm_shape(p0[3], p0[2], x["beta_frame"])
+        target = x["mass"] * (gcos + p0[5] * x["wdot"]) + p0[4] * (gcos + 2 / 3 * p0[5] * x["wdot"])
+        k0 = float(basis @ target / max(basis @ basis, 1e-300))
+        if "effective_area_m2" in fixed:
+            k0 = fixed["effective_area_m2"]
+        if not k0 > 0:
+            continue
+        p0[0] = k0
+        theta0 = _to_theta(p0)
+        base[:] = theta0
+        res = least_squares(residuals, theta0[free], method="lm", x_scale="jac")
+        if best is None or res.cost < best[0].cost:
+            best = (res, full_theta(res.x))
+    if best is None:
+        raise ValueError("no start gave a positive cylinder moment arm; check the pressure signs")
+    res, theta = best
+    base[:] = theta
+    p = _to_natural(theta)
+    n, n_free = res.fun.size, int(free.sum())
+    s2 = 2.0 * res.cost / max(n - n_free, 1)
+    # Delta method: cov(natural) = D cov(theta) D, D = d natural / d theta (diagonal).
+    d = _natural_derivative(p)[free]
+    try:
+        cov_theta = np.linalg.inv(res.jac.T @ res.jac) * s2
+        se_free = np.abs(d) * np.sqrt(np.clip(np.diag(cov_theta), 0.0, None))
+    except np.linalg.LinAlgError:
+        se_free = np.full(n_free, np.inf)
+    se = np.zeros(len(PARAM_NAMES))
+    se[free] = se_free
+    return Calibration(
+        params={nm: float(v) for nm, v in zip(PARAM_NAMES, p, strict=True)},
+        std_errors={nm: float(v) for nm, v in zip(PARAM_NAMES, se, strict=True)},
+        residual_rms_kg=float(math.sqrt(2.0 * res.cost / n)),
+        n_samples=n,
+        fixed=tuple(n for n in PARAM_NAMES if n in fixed),
+    )
+
+
+class KalmanPayload:
+    """Payload as a 1-D random walk smoothed by a filterpy Kalman filter (thesis 3.5.4).
+
+    Tuning: ``R = measurement_std_kg^2`` (the calibration residual, floored); process noise
+    ``Q = process_std_kg_per_sqrt_s^2 dt`` (random walk), so the filter can follow a load change
+    at a few % of full scale per second. Optional innovation gating drops spikes beyond
+    ``gate_sigma`` standard deviations; NaN measurements are predict-only.
+    """
+
+    def __init__(
+        self,
+        measurement_std_kg: float,
+        process_std_kg_per_sqrt_s: float,
+        gate_sigma: float | None = None,
+    ) -> None:
+        if measurement_std_kg <= 0 or process_std_kg_per_sqrt_s <= 0:
+            raise ValueError("noise standard deviations must be positive")
+        self.measurement_std_kg = float(measurement_std_kg)
+        self.process_std_kg_per_sqrt_s = float(process_std_kg_per_sqrt_s)
+        self.gate_sigma = gate_sigma
+
+    @classmethod
+    def from_calibration(
+        cls,
+        calibration: Calibration,
+        full_scale_load_kg: float,
+        process_fraction_per_sqrt_s: float = 0.03,
+        min_measurement_fraction: float = 0.005,
+    ) -> KalmanPayload:
+        """R from the calibration RMS (at least 0.5 % FS); Q from 3 % FS per sqrt(s)."""
+        r_std = max(calibration.residual_rms_kg, min_measurement_fraction * full_scale_load_kg)
+        return cls(r_std, process_fraction_per_sqrt_s * full_scale_load_kg)
+
+    def filter(self, estimates_kg: np.ndarray, dt_s: float) -> np.ndarray:
+        """Filtered payload (kg) per sample; NaN before the first finite measurement."""
+        z = np.asarray(estimates_kg, dtype=float)
+        out = np.full(z.shape, np.nan)
+        finite = np.flatnonzero(np.isfinite(z))
+        if finite.size == 0:
+            return out
+        kf = KalmanFilter(dim_x=1, dim_z=1)
+        kf.F[:] = 1.0
+        kf.H[:] = 1.0
+        kf.R[:] = self.measurement_std_kg**2
+        kf.Q[:] = self.process_std_kg_per_sqrt_s**2 * dt_s
+        first = finite[0]
+        kf.x[:] = z[first]
+        kf.P[:] = self.measurement_std_kg**2
+        out[first] = z[first]
+        for i in range(first + 1, z.size):
+            kf.predict()
+            zi = z[i]
+            if np.isfinite(zi):
+                innov_std = math.sqrt(float(kf.P[0, 0] + kf.R[0, 0]))
+                if self.gate_sigma is None or abs(zi - kf.x[0, 0]) <= self.gate_sigma * innov_std:
+                    kf.update(zi)
+            out[i] = kf.x[0, 0]
+        return out

@@ -1,0 +1,233 @@
+"""Tests of the rod-and-point-mass payload model on an ideal system generated here (no friction)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from lib.mechanics import (
+    PARAM_NAMES,
+    KalmanPayload,
+    RodModel,
+    cylinder_moment_arm_m,
+    fit_calibration,
+    payload_kg,
+)
+
+G_M_S2 = 9.81
+FS_HZ = 40.0
+FULL_SCALE_KG = 5000.0
+P_NEG_PA = 3.0e5
+TRUE = RodModel(
+    a_pos_m2=0.04, a_neg_m2=0.024, l_cb_m=1.1, l_cm_m=0.9, phi_rad=-0.3, m_b_kg=2200.0, l_b_m=3.0
+)
+
+
+def effective_area_m2() -> float:
+    """The identifiable effective head area of the true model."""
+    lcb, lcm = TRUE.l_cb_m, TRUE.l_cm_m
+    return TRUE.a_pos_m2 * lcb * lcm / (TRUE.l_b_m * math.hypot(lcb, lcm))
+
+
+def exact_arm_m(beta_frame_rad: np.ndarray) -> np.ndarray:
+    """Moment arm from the 3-D cross product of eqs. 3.13-3.19 (independent of the closed form)."""
+    b = np.asarray(beta_frame_rad, float)
+    p_cb = TRUE.l_cb_m * np.stack([np.cos(b), np.zeros_like(b), np.sin(b)], axis=-1)
+    p_cm = TRUE.l_cm_m * np.array([-math.sin(TRUE.phi_rad), 0.0, -math.cos(TRUE.phi_rad)])
+    u = (p_cb - p_cm) / np.linalg.norm(p_cb - p_cm, axis=-1, keepdims=True)
+    # y-component of P x F in x-forward/z-up is z F_x - x F_z; raising torque is its negative.
+    return -np.cross(p_cb, u)[..., 1]
+
+
+def lift(mass_kg: float, phase_rad: float = 0.0, duration_s: float = 6.0) -> pd.DataFrame:
+    """Ideal lift: smooth raise plus a wiggle, body pitching; pressures the exact model needs."""
+    t = np.arange(0.0, duration_s, 1.0 / FS_HZ)
+    w = math.pi / duration_s
+    wiggle_rad_s = 2 * math.pi * 0.8
+    beta = -0.6 + 0.65 * (1 - np.cos(w * t)) + 0.05 * np.sin(wiggle_rad_s * t + phase_rad)
+    wdot = 0.65 * w**2 * np.cos(w * t) - 0.05 * wiggle_rad_s**2 * np.sin(
+        wiggle_rad_s * t + phase_rad
+    )
+    pitch = 0.04 * np.sin(0.9 * t + phase_rad)
+    beta_frame = beta - pitch
+    lb, mb = TRUE.l_b_m, TRUE.m_b_kg
+    torque = G_M_S2 * np.cos(beta) * (mb * lb / 2 + mass_kg * lb) + wdot * (
+        mb * lb**2 / 3 + mass_kg * lb**2
+    )
+    force = torque / exact_arm_m(beta_frame)
+    p_pos = (force + TRUE.a_neg_m2 * P_NEG_PA) / TRUE.a_pos_m2
+    return pd.DataFrame(
+        {
+            "boom_angle_rad": beta,
+            "pitch_angle_rad": pitch,
+            "boom_acceleration_rad_s2": wdot,
+            "positive_pressure_pa": p_pos,
+            "negative_pressure_pa": np.full_like(t, P_NEG_PA),
+        }
+    )
+
+
+@pytest.fixture(scope="module")
+def calibration():
+    """Fit on an empty and a near-full lift."""
+    return fit_calibration([(lift(0.0), 0.0), (lift(4800.0, phase_rad=1.0), 4800.0)])
+
+
+def test_moment_arm_matches_cross_product_and_thesis_angle():
+    b = np.linspace(-0.8, 0.9, 50)
+    arm = cylinder_moment_arm_m(TRUE, b)
+    np.testing.assert_allclose(arm, exact_arm_m(b), rtol=1e-12)
+    # |arm| = l_cb sin(alpha) with alpha of eq. 3.16 (V_c = P_cm - P_cb)
+    p_cb = TRUE.l_cb_m * np.stack([np.cos(b), np.sin(b)], axis=-1)
+    p_cm = TRUE.l_cm_m * np.array([-math.sin(TRUE.phi_rad), -math.cos(TRUE.phi_rad)])
+    v_c = p_cm - p_cb
+    cos_a = np.sum(p_cb * v_c, axis=-1) / (TRUE.l_cb_m * np.linalg.norm(v_c, axis=-1))
+    np.testing.assert_allclose(np.abs(arm), TRUE.l_cb_m * np.sin(np.arccos(cos_a)), rtol=1e-10)
+
+
+def test_payload_inverts_exact_model_with_inertia():
+    table = lift(3000.0)
+    beta = table["boom_angle_rad"].to_numpy()
+    m = payload_kg(
+        TRUE,
+        beta,
+        beta - table["pitch_angle_rad"].to_numpy(),
+        table["boom_acceleration_rad_s2"].to_numpy(),
+        table["positive_pressure_pa"].to_numpy(),
+        table["negative_pressure_pa"].to_numpy(),
+    )
+    np.testing.assert_allclose(m, 3000.0, atol=1e-6)
+    # Dropping the (sizeable) inertial term would bias it: the test signal excites it.
+    m_static = payload_kg(
+        TRUE,
+        beta,
+        beta - table["pitch_angle_rad"].to_numpy(),
+        0.0,
+        table["positive_pressure_pa"].to_numpy(),
+        table["negative_pressure_pa"].to_numpy(),
+    )
+    assert np.max(np.abs(m_static - 3000.0)) > 0.05 * FULL_SCALE_KG
+
+
+def test_fit_recovers_unseen_payload(calibration):
+    estimate = calibration.predict_kg(lift(3000.0, phase_rad=2.0, duration_s=5.0))
+    assert np.max(np.abs(estimate - 3000.0)) < 0.005 * FULL_SCALE_KG
+    assert calibration.residual_rms_kg < 1e-3 * FULL_SCALE_KG
+    p = calibration.params
+    assert p["boom_tip_mass_kg"] == pytest.approx(TRUE.m_b_kg / 2, rel=0.02)
+    assert p["boom_length_m"] == pytest.approx(TRUE.l_b_m, rel=0.02)
+    assert p["effective_area_m2"] == pytest.approx(effective_area_m2(), rel=0.02)
+    rod = calibration.rod_model(TRUE.l_cb_m)  # the true gauge recovers the physical model
+    for name in ("a_pos_m2", "a_neg_m2", "l_cm_m", "phi_rad", "m_b_kg", "l_b_m"):
+        assert getattr(rod, name) == pytest.approx(getattr(TRUE, name), rel=0.02, abs=1e-3), name
+    assert set(calibration.std_errors) == set(PARAM_NAMES)
+    assert all(np.isfinite(v) and v >= 0 for v in calibration.std_errors.values())
+
+
+def test_rod_model_gauge_gives_same_payload(calibration):
+    table = lift(2000.0, phase_rad=0.5)
+    beta = table["boom_angle_rad"].to_numpy()
+    args = (
+        beta,
+        beta - table["pitch_angle_rad"].to_numpy(),
+        table["boom_acceleration_rad_s2"].to_numpy(),
+        table["positive_pressure_pa"].to_numpy(),
+        table["negative_pressure_pa"].to_numpy(),
+    )
+    direct = calibration.predict_kg(table)
+    for l_cb_m in (None, 0.5, 2.0):
+        np.testing.assert_allclose(payload_kg(calibration.rod_model(l_cb_m), *args), direct)
+
+
+def test_fit_is_deterministic_given_seed():
+    lifts = [(lift(0.0), 0.0), (lift(4500.0, phase_rad=1.0), 4500.0)]
+    a = fit_calibration(lifts, n_starts=3, seed=7)
+    b = fit_calibration(lifts, n_starts=3, seed=7)
+    assert a.params == b.params
+    assert a.std_errors == b.std_errors
+
+
+def test_fixed_parameters_are_held():
+    lifts = [(lift(0.0), 0.0), (lift(4500.0, phase_rad=1.0), 4500.0)]
+    cal = fit_calibration(lifts, n_starts=3, fixed={"area_ratio": 0.6})
+    assert cal.params["area_ratio"] == pytest.approx(0.6)
+    assert cal.std_errors["area_ratio"] == 0.0
+    assert cal.fixed == ("area_ratio",)
+    assert np.max(np.abs(cal.predict_kg(lift(2500.0, phase_rad=2.0)) - 2500.0)) < 25.0
+    with pytest.raises(ValueError, match="unknown fixed"):
+        fit_calibration(lifts, fixed={"cylinder_area": 1.0})
+
+
+def test_missing_calibration_lift_is_an_error():
+    with pytest.raises(ValueError, match="two lifts"):
+        fit_calibration([(lift(0.0), 0.0)])
+    with pytest.raises(ValueError, match="missing"):
+        fit_calibration([(lift(0.0), 0.0), (lift(0.0, phase_rad=1.0), 0.0)])
+
+
+def test_degenerate_lifts_are_errors():
+    still = lift(4000.0)
+    still["boom_angle_rad"] = 0.1 + 0.01 * np.sin(np.arange(len(still)))
+    with pytest.raises(ValueError, match="boom angle range"):
+        fit_calibration([(lift(0.0), 0.0), (still, 4000.0)])
+    flat = lift(4000.0)
+    flat["positive_pressure_pa"] = 8.0e6
+    with pytest.raises(ValueError, match="constant head pressure"):
+        fit_calibration([(lift(0.0), 0.0), (flat, 4000.0)])
+    with pytest.raises(ValueError, match="lacks columns"):
+        fit_calibration([(lift(0.0).drop(columns="pitch_angle_rad"), 0.0), (lift(1.0), 4000.0)])
+
+
+def test_kalman_reduces_spread_and_follows_step():
+    rng = np.random.default_rng(3)
+    dt_s = 1.0 / FS_HZ
+    n = int(40 * FS_HZ)
+    truth = np.where(np.arange(n) < n // 2, 1000.0, 4000.0)
+    noisy = truth + rng.normal(0.0, 300.0, n)
+    noisy[5::17] = np.nan
+    kf = KalmanPayload(measurement_std_kg=300.0, process_std_kg_per_sqrt_s=0.03 * FULL_SCALE_KG)
+    out = kf.filter(noisy, dt_s)
+    assert np.all(np.isfinite(out))
+    settled_1 = slice(int(5 * FS_HZ), n // 2)
+    settled_2 = slice(n // 2 + int(10 * FS_HZ), n)
+    assert np.std(out[settled_1]) < 0.3 * np.nanstd(noisy[settled_1])
+    assert abs(np.mean(out[settled_2]) - 4000.0) < 0.01 * FULL_SCALE_KG
+    # follows the 3000 kg step to within 10 % of it 10 s later
+    assert abs(out[n // 2 + int(10 * FS_HZ)] - 4000.0) < 300.0
+
+
+def test_kalman_nan_prefix_and_gating():
+    kf = KalmanPayload(100.0, 50.0, gate_sigma=5.0)
+    z = np.array([np.nan, np.nan, 1000.0, 1010.0, 9000.0, 990.0, np.nan, 1000.0])
+    out = kf.filter(z, 0.025)
+    assert np.isnan(out[:2]).all()
+    assert abs(out[4] - 1000.0) < 50.0  # spike rejected
+    assert out[6] == out[5]  # NaN: predict only, random walk keeps the mean
+    with pytest.raises(ValueError):
+        KalmanPayload(0.0, 1.0)
+
+
+def test_standard_errors_cover_truth_under_noise():
+    rng = np.random.default_rng(11)
+    lifts = []
+    for mass_kg, phase in ((0.0, 0.0), (4800.0, 1.0)):
+        table = lift(mass_kg, phase_rad=phase)
+        table["positive_pressure_pa"] += rng.normal(0.0, 5.0e4, len(table))
+        lifts.append((table, mass_kg))
+    cal = fit_calibration(lifts, n_starts=4)
+    truth = {
+        "effective_area_m2": effective_area_m2(),
+        "boom_tip_mass_kg": TRUE.m_b_kg / 2,
+        "boom_length_m": TRUE.l_b_m,
+        "mount_angle_rad": TRUE.phi_rad,
+    }
+    for name, value in truth.items():
+        se = cal.std_errors[name]
+        assert 0 < se < 0.2 * abs(value), name
+        assert abs(cal.params[name] - value) < 5 * se, name
+    # the rod/head ratio is weak with constant rod pressure: far larger relative error
+    assert cal.std_errors["area_ratio"] / 0.6 > cal.std_errors["boom_length_m"] / TRUE.l_b_m
+    assert cal.residual_rms_kg > 0
