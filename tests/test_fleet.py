@@ -25,7 +25,8 @@ from lib.fleet import (
     lift_moment_arm_m,
     sources_table,
 )
-from lib.scenarios import DISTRIBUTIONS, SessionInputs
+from lib.physics_checks import constant_inputs
+from lib.scenarios import DISTRIBUTIONS
 from lib.simulation import simulate_truth
 
 EXPECTED_ORDER = ["L60H", "L90H", "L120H", "L150H", "L180H", "L220H", "L260H", "L350H"]
@@ -167,34 +168,14 @@ def test_tilt_linkage_carries_most_of_the_load_moment() -> None:
         assert dp == pytest.approx(expected, rel=1e-9)
 
 
-def _standing_session(machine: Machine, payload_kg: float, duration_s: float = 6.0):
-    """Standing, level ground, high idle, neutral valve, boom held level, BSS off."""
-    fs = 100.0
-    n = int(round(duration_s * fs))
-    zeros = np.zeros(n)
-    return SessionInputs(
-        fs_hz=fs,
-        lift_command=zeros.copy(),
-        bucket_tilt_rad=zeros.copy(),
-        engine_speed_rpm=np.full(n, machine.high_idle_rpm),
-        vehicle_speed_m_s=zeros.copy(),
-        vehicle_accel_m_s2=zeros.copy(),
-        terrain_pitch_rad=zeros.copy(),
-        terrain_roll_rad=zeros.copy(),
-        road_front_m=zeros.copy(),
-        road_rear_m=zeros.copy(),
-        bss_engaged=np.zeros(n, dtype=bool),
-        payload_kg=payload_kg,
-        initial_boom_angle_rad=0.0,
-    )
-
-
 @pytest.mark.parametrize("name", ["L120H", "L350H"])
 def test_static_head_pressure_agrees_with_simulator(name: str) -> None:
     """The fleet's statics and the simulator's held-level chamber pressure agree within 1 %."""
     machine = get_machine(name)
     payloads = [0.0, machine.rated_payload_kg]
-    results = simulate_truth(machine, [_standing_session(machine, p) for p in payloads])
+    results = simulate_truth(
+        machine, [constant_inputs(machine, 6.0, payload_kg=p) for p in payloads]
+    )
     for payload_kg, truth in zip(payloads, results, strict=True):
         tail = truth["t_s"] > truth["t_s"][-1] - 2.0
         simulated = float(np.mean(truth["head_pressure_pa"][tail]))

@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
+from _fakes import FakeSequences
 from torch import nn
 
 from lib.importance import COLUMNS, shuffle_importance, shuffle_permutations
@@ -17,47 +18,6 @@ from lib.models import ReferenceLSTM
 from lib.training import predict_kg, seed_everything, train_regressor
 
 torch.set_num_threads(1)
-
-
-class FakeSequences:
-    """SequenceData stand-in: logs of constant payload, stride-1 windows inside each log."""
-
-    def __init__(self, n_logs: int, samples_per_log: int, length: int, seed: int) -> None:
-        rng = np.random.default_rng(seed)
-        feats, targets, scale, starts = [], [], [], []
-        for log in range(n_logs):
-            fs_kg = 4000.0 if log % 2 == 0 else 16000.0
-            payload_kg = float(rng.uniform(0.0, 0.9) * fs_kg)
-            t = np.arange(samples_per_log)
-            f0 = payload_kg / fs_kg + 0.02 * rng.standard_normal(samples_per_log)
-            f1 = np.sin(0.3 * t + rng.uniform(0, 6.28))
-            f2 = rng.standard_normal(samples_per_log)
-            feats.append(np.stack([f0, f1, f2], axis=1))
-            targets.append(np.full(samples_per_log, payload_kg))
-            scale.append(np.full(samples_per_log, fs_kg))
-            starts.append(log * samples_per_log + np.arange(samples_per_log - length + 1))
-        self.features = np.concatenate(feats).astype(np.float32)
-        self.targets_kg = np.concatenate(targets)
-        self._scale_kg = np.concatenate(scale)
-        self.starts = np.concatenate(starts).astype(np.int64)
-        self.length = length
-        self.feature_names = ["f0_payload", "f1_sine", "f2_noise"]
-        self.logs = pd.DataFrame({"log": range(n_logs)})
-        self.requested: list[int] = []
-
-    def __len__(self) -> int:
-        return len(self.starts)
-
-    def windows(self, idx: np.ndarray) -> np.ndarray:
-        idx = np.asarray(idx)
-        self.requested.append(len(idx))
-        return self.features[self.starts[idx][:, None] + np.arange(self.length)]
-
-    def window_targets_kg(self, idx: np.ndarray | None = None) -> np.ndarray:
-        return self.targets_kg[self.starts if idx is None else self.starts[np.asarray(idx)]]
-
-    def full_scale_kg(self, idx: np.ndarray | None = None) -> np.ndarray:
-        return self._scale_kg[self.starts if idx is None else self.starts[np.asarray(idx)]]
 
 
 class Feature0Oracle(nn.Module):

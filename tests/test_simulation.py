@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from lib.fleet import get_machine
+from lib.physics_checks import FS_HZ, constant_inputs
 from lib.scenarios import ARRAY_FIELDS, SessionInputs
 from lib.simulation import SimulationOptions, hose_loss_pa, simulate_truth
 
 G_M_S2 = 9.81
-FS_HZ = 100.0
 FLEET = ("L60H", "L90H", "L120H", "L150H", "L180H", "L220H", "L260H", "L350H")
 
 
@@ -33,24 +33,18 @@ def session(
     bss: bool = False,
     road_front_m: np.ndarray | None = None,
 ) -> SessionInputs:
-    """A stationary session on level ground at high idle."""
+    """A stationary session on level ground at high idle (``physics_checks.constant_inputs``)."""
     n = int(round(duration_s * FS_HZ))
-    zeros = np.zeros(n)
     cmd = np.full(n, lift_command) if np.isscalar(lift_command) else np.asarray(lift_command)
-    return SessionInputs(
-        fs_hz=FS_HZ,
+    extra = {} if road_front_m is None else {"road_front_m": road_front_m}
+    return constant_inputs(
+        machine,
+        duration_s,
         lift_command=cmd,
-        bucket_tilt_rad=zeros.copy(),
-        engine_speed_rpm=np.full(n, machine.high_idle_rpm),
-        vehicle_speed_m_s=zeros.copy(),
-        vehicle_accel_m_s2=zeros.copy(),
-        terrain_pitch_rad=zeros.copy(),
-        terrain_roll_rad=zeros.copy(),
-        road_front_m=zeros.copy() if road_front_m is None else road_front_m,
-        road_rear_m=zeros.copy(),
         bss_engaged=np.full(n, bss),
         payload_kg=payload_kg,
         initial_boom_angle_rad=initial_boom_angle_rad,
+        **extra,
     )
 
 
