@@ -114,3 +114,34 @@ stages:
     metrics:
       - reports/metrics/feature_importance.json:
           cache: false
+
+  mechanical:
+    cmd: python -m lib.stage mechanical
+    deps:
+      - notebooks/04_mechanical.ipynb
+      - src/lib/stage.py
+      - src/lib/datasets.py
+      - src/lib/mechanics.py
+      - src/lib/metrics.py
+      - src/lib/figures.py
+      - src/lib/thesis.py
+      - data/decoded
+    params:
+      - seed
+      - features
+      - windows
+      - decode.rate_hz
+      - mechanical
+    outs:
+      - ${mechanical.out_dir}
+      - reports/executed/04_mechanical.ipynb:
+          cache: false
+      - reports/04_mechanical.html:
+          cache: false
+      - reports/figures/mechanical:
+          cache: false
+      - reports/timing/mechanical.json:
+          cache: false
+    metrics:
+      - reports/metrics/mechanical.json:
+          cache: false

@@ -73,3 +73,17 @@ feature_importance:
   shuffle_seeds: [0, 1] # permutation seeds per network
   shuffle_repeats: 3
   max_train_windows: 40000 # per epoch (a fresh random subset each epoch)
+
+mechanical: # thesis 3.1 torque-balance model, calibrated per machine from its own two lifts
+  machine: L120H # Table 4.1 is reported for this machine; every machine gets the feature
+  out_dir: data/mechanical # per-log estimates (the deep models' mechanical feature) + calibration.json
+  stop_margin_deg: 5.0 # samples within this of the lower end stop are not weighed
+  fixed: {area_ratio: 0.5} # rod/head area ratio held (rod ~0.7 x bore): unidentifiable with a vented rod side
+  n_starts: 8 # Levenberg-Marquardt starts
+  # Kalman filter (thesis 3.5.4): payload as a random walk, R from the calibration residual.
+  # The payload is constant between loading and dumping: 0.5 % FS/sqrt(s) lets the filter move
+  # 1 % FS in 4 s; innovations beyond 3 sigma (friction breakaway, bumps) are not weighed.
+  # Chosen among 3/1/0.3/0.1 % and gate on/off by MAE on the L120H *training* logs, not test.
+  process_fraction_per_sqrt_s: 0.005
+  min_measurement_fraction: 0.005 # measurement std floor, of full scale
+  gate_sigma: 3.0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -20,14 +21,27 @@ def _run(cmd: list[str], cwd: Path, env: dict) -> subprocess.CompletedProcess:
     return done
 
 
+def _resolve(name: str, params: dict) -> str:
+    """Substitute dvc.yaml's ``${section.key}`` templates from params.yaml."""
+
+    def lookup(match: re.Match) -> str:
+        value: object = params
+        for part in match.group(1).split("."):
+            value = value[part]  # type: ignore[index]
+        return str(value)
+
+    return re.sub(r"\$\{([^}]+)\}", lookup, name)
+
+
 def _declared_outputs(root: Path) -> list[Path]:
     stages = yaml.safe_load((root / "dvc.yaml").read_text())["stages"]
+    params = yaml.safe_load((root / "params.yaml").read_text())
     paths = []
     for spec in stages.values():
         for key in ("outs", "metrics", "plots"):
             for entry in spec.get(key, []) or []:
                 names = [entry] if isinstance(entry, str) else list(entry)
-                paths.extend(root / name for name in names)
+                paths.extend(root / _resolve(name, params) for name in names)
     return paths
 
 

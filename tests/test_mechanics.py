@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
 import pandas as pd
 import pytest
 
+from lib import mechanics
 from lib.mechanics import (
     PARAM_NAMES,
     KalmanPayload,
@@ -231,3 +233,102 @@ def test_standard_errors_cover_truth_under_noise():
     # the rod/head ratio is weak with constant rod pressure: far larger relative error
     assert cal.std_errors["area_ratio"] / 0.6 > cal.std_errors["boom_length_m"] / TRUE.l_b_m
     assert cal.residual_rms_kg > 0
+
+
+# --- stage entry points: end stop, weighable samples, estimates, feature files --------------
+
+STOP_RAD = -0.7  # below the lift's lowest angle (-0.65)
+
+
+def lift_on_stop(mass_kg: float, phase_rad: float = 0.0) -> pd.DataFrame:
+    """An ideal lift framed by rests on the lower end stop, where the stop carries the load
+    (head pressure near zero): the fit must leave those samples out."""
+    core = lift(mass_kg, phase_rad)
+    n_rest = int(2 * FS_HZ)
+    rest = pd.DataFrame(
+        {
+            "boom_angle_rad": np.full(n_rest, STOP_RAD),
+            "pitch_angle_rad": np.zeros(n_rest),
+            "boom_acceleration_rad_s2": np.zeros(n_rest),
+            "positive_pressure_pa": np.full(n_rest, 2.0e5),
+            "negative_pressure_pa": np.full(n_rest, P_NEG_PA),
+        }
+    )
+    table = pd.concat([rest, core, rest], ignore_index=True)
+    table["boom_velocity_rad_s"] = np.gradient(table["boom_angle_rad"].to_numpy(), 1 / FS_HZ)
+    table["t_s"] = np.arange(len(table)) / FS_HZ
+    return table
+
+
+@pytest.fixture(scope="module")
+def machine_calibration():
+    lifts = [(lift_on_stop(0.0), 0.0), (lift_on_stop(4800.0, phase_rad=1.0), 4800.0)]
+    return mechanics.fit_machine(lifts, FS_HZ, math.radians(1.0), n_starts=4, seed=1)
+
+
+def test_fit_machine_finds_stop_and_ignores_rests(machine_calibration):
+    cal = machine_calibration
+    assert cal.lower_stop_rad == pytest.approx(STOP_RAD, abs=1e-3)
+    assert cal.residual_rms_kg < 1e-3 * FULL_SCALE_KG
+    table = lift_on_stop(3000.0, phase_rad=2.0)
+    weighable = mechanics.weighable_mask(table, cal.lower_stop_rad, cal.stop_margin_rad, FS_HZ)
+    assert not weighable[: int(2 * FS_HZ)].any()  # resting on the stop
+    estimate = cal.predict_kg(table)[weighable]
+    assert np.max(np.abs(estimate - 3000.0)) < 0.005 * FULL_SCALE_KG
+
+
+def test_calibration_round_trips_through_json(machine_calibration):
+    state = json.loads(json.dumps(machine_calibration.to_dict()))
+    again = mechanics.Calibration.from_dict(state)
+    assert again == machine_calibration
+
+
+def test_estimate_log_holds_last_weighing_off_the_model(machine_calibration):
+    cal = machine_calibration
+    table = lift_on_stop(2500.0, phase_rad=0.5)
+    kalman = KalmanPayload(20.0, 0.005 * FULL_SCALE_KG, gate_sigma=3.0)
+    est = mechanics.estimate_log(
+        cal, kalman, table, FS_HZ, prior_kg=0.0, prior_std_kg=FULL_SCALE_KG
+    )
+    assert list(est.columns) == [
+        "t_s",
+        "mechanical_raw_kg",
+        "mechanical_weighable",
+        mechanics.FEATURE_NAME,
+    ]
+    filtered = est[mechanics.FEATURE_NAME].to_numpy()
+    assert np.all(np.isfinite(filtered))
+    n_rest = int(2 * FS_HZ)
+    np.testing.assert_allclose(filtered[:n_rest], 0.0)  # the prior until the first weighing
+    np.testing.assert_allclose(filtered[-n_rest:], filtered[-n_rest - 1])  # held on the stop
+    assert abs(filtered[-1] - 2500.0) < 0.005 * FULL_SCALE_KG
+
+
+def test_feature_files_round_trip_and_missing_log_is_an_error(tmp_path, machine_calibration):
+    est = pd.DataFrame({"t_s": [0.0, 0.025], mechanics.FEATURE_NAME: [1.0, 2.0]})
+    mechanics.write_estimates(tmp_path, "A_0001", est)
+    feature = mechanics.load_feature(tmp_path, ["A_0001"])
+    np.testing.assert_allclose(feature["A_0001"][mechanics.FEATURE_NAME], [1.0, 2.0])
+    with pytest.raises(ValueError, match="A_0002"):
+        mechanics.load_feature(tmp_path, ["A_0001", "A_0002"])
+
+
+def test_calibration_lifts_missing_is_named(tmp_path):
+    index = pd.DataFrame(
+        {
+            "log_id": ["L1_0", "L1_1"],
+            "machine": ["L1", "L1"],
+            "weighbridge_payload_kg": [0.0, 3000.0],
+            "calibration": [True, False],
+            "path": ["L1_0.parquet", "L1_1.parquet"],
+        }
+    )
+    with pytest.raises(ValueError, match="L1: calibration lift missing"):
+        mechanics.calibration_lifts(index, tmp_path, "L1")
+
+
+def test_fit_machine_rejects_lift_without_motion():
+    still = lift_on_stop(4000.0)
+    still["boom_angle_rad"] = STOP_RAD
+    with pytest.raises(ValueError, match="degenerate"):
+        mechanics.fit_machine([(lift_on_stop(0.0), 0.0), (still, 4000.0)], FS_HZ, 0.02)

@@ -39,12 +39,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 from filterpy.kalman import KalmanFilter
 from scipy.optimize import least_squares
+
+from lib.datasets import LOWERING_THRESHOLD_RAD_S, lowering_mask
 
 G_M_S2 = 9.81
 REQUIRED_COLUMNS: tuple[str, ...] = (
@@ -65,6 +68,9 @@ PARAM_NAMES: tuple[str, ...] = (
 MIN_BOOM_RANGE_RAD = math.radians(3.0)
 MIN_PRESSURE_RANGE_PA = 1.0e4
 MIN_PAYLOAD_SEPARATION_KG = 1.0
+FEATURE_NAME = "mechanical_payload_kg"  # the filtered estimate the deep models take as input
+STOP_PERCENTILE = 1.0  # lower end stop: this percentile of the lifts' frame-relative boom angle
+CALIBRATION_FILE = "calibration.json"
 
 
 @dataclass(frozen=True)
@@ -152,6 +158,8 @@ class Calibration:
     residual_rms_kg: float
     n_samples: int
     fixed: tuple[str, ...] = field(default=())
+    lower_stop_rad: float | None = None  # frame-relative boom angle of the lower end stop
+    stop_margin_rad: float = 0.0  # samples this close to the stop are not weighable
 
     def vector(self) -> np.ndarray:
         """Parameters in ``PARAM_NAMES`` order."""
@@ -160,6 +168,37 @@ class Calibration:
     def predict_kg(self, table: pd.DataFrame) -> np.ndarray:
         """Payload estimate (kg) per row of a decoded table (NaN where inputs are NaN)."""
         return _payload_identifiable(self.vector(), _columns(table))
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-able form (for the stage's calibration file and metrics)."""
+        return {
+            "params": dict(self.params),
+            "std_errors": {
+                k: (v if math.isfinite(v) else None) for k, v in self.std_errors.items()
+            },
+            "residual_rms_kg": self.residual_rms_kg,
+            "n_samples": self.n_samples,
+            "fixed": list(self.fixed),
+            "lower_stop_rad": self.lower_stop_rad,
+            "stop_margin_rad": self.stop_margin_rad,
+        }
+
+    @classmethod
+    def from_dict(cls, state: Mapping[str, object]) -> Calibration:
+        """Inverse of ``to_dict``."""
+        se = {
+            k: (math.inf if v is None else float(v)) for k, v in dict(state["std_errors"]).items()
+        }
+        stop = state.get("lower_stop_rad")
+        return cls(
+            params={k: float(v) for k, v in dict(state["params"]).items()},
+            std_errors=se,
+            residual_rms_kg=float(state["residual_rms_kg"]),
+            n_samples=int(state["n_samples"]),
+            fixed=tuple(state.get("fixed", ())),
+            lower_stop_rad=None if stop is None else float(stop),
+            stop_margin_rad=float(state.get("stop_margin_rad", 0.0)),
+        )
 
     def rod_model(self, l_cb_m: float | None = None) -> RodModel:
         """A physical model in the gauge ``L_cb = l_cb_m`` (default ``L_b / 3``), ``L_cm <= L_cb``.
@@ -187,9 +226,9 @@ def _to_natural(theta: np.ndarray) -> np.ndarray:
     return np.array(
         [
             math.exp(theta[0]),
-            1.0 / (1.0 + math.exp(-theta[1])),
+            1.0 / (1.0 + math.exp(-np.clip(theta[1], -700, 700))),
             theta[2],
-            1.0 / (1.0 + math.exp(-theta[3])),
+            1.0 / (1.0 + math.exp(-np.clip(theta[3], -700, 700))),
             math.exp(theta[4]),
             math.exp(theta[5]),
         ]
@@ -358,27 +397,46 @@ class KalmanPayload:
         full_scale_load_kg: float,
         process_fraction_per_sqrt_s: float = 0.03,
         min_measurement_fraction: float = 0.005,
+        gate_sigma: float | None = None,
     ) -> KalmanPayload:
-        """R from the calibration RMS (at least 0.5 % FS); Q from 3 % FS per sqrt(s)."""
+        """R from the calibration RMS (at least ``min_measurement_fraction`` of full scale); Q from
+        ``process_fraction_per_sqrt_s`` of full scale per sqrt(s); optional innovation gate."""
         r_std = max(calibration.residual_rms_kg, min_measurement_fraction * full_scale_load_kg)
-        return cls(r_std, process_fraction_per_sqrt_s * full_scale_load_kg)
+        return cls(r_std, process_fraction_per_sqrt_s * full_scale_load_kg, gate_sigma)
 
-    def filter(self, estimates_kg: np.ndarray, dt_s: float) -> np.ndarray:
-        """Filtered payload (kg) per sample; NaN before the first finite measurement."""
+    def filter(
+        self,
+        estimates_kg: np.ndarray,
+        dt_s: float,
+        prior_kg: float | None = None,
+        prior_std_kg: float | None = None,
+    ) -> np.ndarray:
+        """Filtered payload (kg) per sample; NaN measurements are predict-only.
+
+        Without a prior the filter starts at the first finite measurement (NaN before it); with
+        ``prior_kg`` (std ``prior_std_kg``) it starts at sample 0, so every sample has a value.
+        """
         z = np.asarray(estimates_kg, dtype=float)
         out = np.full(z.shape, np.nan)
         finite = np.flatnonzero(np.isfinite(z))
-        if finite.size == 0:
+        if z.size == 0 or (finite.size == 0 and prior_kg is None):
             return out
         kf = KalmanFilter(dim_x=1, dim_z=1)
         kf.F[:] = 1.0
         kf.H[:] = 1.0
         kf.R[:] = self.measurement_std_kg**2
         kf.Q[:] = self.process_std_kg_per_sqrt_s**2 * dt_s
-        first = finite[0]
-        kf.x[:] = z[first]
-        kf.P[:] = self.measurement_std_kg**2
-        out[first] = z[first]
+        if prior_kg is not None:
+            if prior_std_kg is None or not prior_std_kg > 0:
+                raise ValueError("prior_kg needs a positive prior_std_kg")
+            first = -1
+            kf.x[:] = float(prior_kg)
+            kf.P[:] = float(prior_std_kg) ** 2
+        else:
+            first = int(finite[0])
+            kf.x[:] = z[first]
+            kf.P[:] = self.measurement_std_kg**2
+            out[first] = z[first]
         for i in range(first + 1, z.size):
             kf.predict()
             zi = z[i]
@@ -388,3 +446,145 @@ class KalmanPayload:
                     kf.update(zi)
             out[i] = kf.x[0, 0]
         return out
+
+
+# --- Calibration and estimation on decoded logs (the stage's entry points) -------------------
+
+
+def frame_boom_angle_rad(table: pd.DataFrame) -> np.ndarray:
+    """Boom angle relative to the front frame (IMU boom angle minus body pitch), rad."""
+    return (table["boom_angle_rad"] - table["pitch_angle_rad"]).to_numpy(float)
+
+
+def lower_stop_rad(tables: Sequence[pd.DataFrame]) -> float:
+    """Frame-relative boom angle of the lower end stop, from the calibration lifts (which start
+    and end on it): the ``STOP_PERCENTILE`` percentile of their angles (robust to bounces)."""
+    angles = np.concatenate([frame_boom_angle_rad(t) for t in tables])
+    angles = angles[np.isfinite(angles)]
+    if angles.size == 0:
+        raise ValueError("no finite boom angle in the calibration lifts")
+    return float(np.percentile(angles, STOP_PERCENTILE))
+
+
+def weighable_mask(
+    table: pd.DataFrame,
+    stop_rad: float,
+    margin_rad: float,
+    rate_hz: float,
+    lowering_min_s: float = 1.0,
+) -> np.ndarray:
+    """Samples where the torque balance applies: boom clear of its lower end stop (on the stop
+    the stop, not the cylinders, carries the load) and not lowering (thesis 3.6.1: the valve
+    brakes the load and seal friction reverses), all model inputs finite."""
+    x = _columns(table)
+    finite = np.all(np.isfinite(np.vstack(list(x.values()))), axis=0)
+    clear = frame_boom_angle_rad(table) > stop_rad + margin_rad
+    velocity = table["boom_velocity_rad_s"].to_numpy(float)
+    lowering = lowering_mask(np.nan_to_num(velocity, nan=0.0), rate_hz, lowering_min_s)
+    return finite & clear & ~lowering
+
+
+def calibration_samples(
+    table: pd.DataFrame, stop_rad: float, margin_rad: float, rate_hz: float
+) -> pd.DataFrame:
+    """Rows of a calibration lift used in the fit: weighable and not moving down at all."""
+    down = table["boom_velocity_rad_s"].to_numpy(float) < -LOWERING_THRESHOLD_RAD_S
+    keep = weighable_mask(table, stop_rad, margin_rad, rate_hz) & ~down
+    return table.loc[keep]
+
+
+def fit_machine(
+    lifts: Sequence[tuple[pd.DataFrame, float]],
+    rate_hz: float,
+    stop_margin_rad: float,
+    n_starts: int = 8,
+    seed: int = 0,
+    fixed: Mapping[str, float] | None = None,
+) -> Calibration:
+    """Calibrate one machine from its lifts of known payload (thesis 3.1.2): find the lower end
+    stop, keep the raise and hold samples clear of it, fit the identifiable parameters."""
+    if len(lifts) < 2:
+        raise ValueError(f"calibration needs two lifts (empty and near full), got {len(lifts)}")
+    stop = lower_stop_rad([t for t, _ in lifts])
+    used = []
+    for i, (table, mass_kg) in enumerate(lifts):
+        rows = calibration_samples(table, stop, stop_margin_rad, rate_hz)
+        if len(rows) < 10:
+            raise ValueError(
+                f"calibration lift {i} ({mass_kg:.0f} kg) is degenerate: {len(rows)} samples "
+                "clear of the lower end stop (no boom motion?)"
+            )
+        used.append((rows, mass_kg))
+    cal = fit_calibration(used, n_starts=n_starts, seed=seed, fixed=fixed)
+    return replace(cal, lower_stop_rad=stop, stop_margin_rad=float(stop_margin_rad))
+
+
+def estimate_log(
+    calibration: Calibration,
+    kalman: KalmanPayload,
+    table: pd.DataFrame,
+    rate_hz: float,
+    prior_kg: float,
+    prior_std_kg: float,
+) -> pd.DataFrame:
+    """Per-sample raw torque-balance estimate, its weighability and the Kalman-filtered estimate
+    (``FEATURE_NAME``; non-weighable samples are predict-only, so it holds the last weighing)."""
+    if calibration.lower_stop_rad is None:
+        raise ValueError("calibration has no lower end stop; fit it with fit_machine")
+    raw = calibration.predict_kg(table)
+    valid = weighable_mask(table, calibration.lower_stop_rad, calibration.stop_margin_rad, rate_hz)
+    filtered = kalman.filter(np.where(valid, raw, np.nan), 1.0 / rate_hz, prior_kg, prior_std_kg)
+    return pd.DataFrame(
+        {
+            "t_s": table["t_s"].to_numpy(float)
+            if "t_s" in table
+            else np.arange(len(table)) / rate_hz,
+            "mechanical_raw_kg": raw,
+            "mechanical_weighable": valid,
+            FEATURE_NAME: filtered,
+        }
+    )
+
+
+def write_estimates(out_dir: Path, log_id: str, estimates: pd.DataFrame) -> Path:
+    """Write one log's estimates to ``out_dir/<log_id>.parquet``."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / f"{log_id}.parquet"
+    estimates.to_parquet(path, index=False)
+    return path
+
+
+def load_feature(estimates_dir: Path, log_ids: Sequence[str]) -> dict[str, dict[str, np.ndarray]]:
+    """The mechanical feature per log, in ``lib.datasets.build_sequences``'s ``extra_features``
+    form; a missing log is an error naming it (run the mechanical stage over every log)."""
+    estimates_dir = Path(estimates_dir)
+    out: dict[str, dict[str, np.ndarray]] = {}
+    missing = [lid for lid in log_ids if not (estimates_dir / f"{lid}.parquet").exists()]
+    if missing:
+        raise ValueError(f"{estimates_dir}: no mechanical estimate for log(s) {missing[:10]}")
+    for lid in log_ids:
+        table = pd.read_parquet(estimates_dir / f"{lid}.parquet", columns=[FEATURE_NAME])
+        out[str(lid)] = {FEATURE_NAME: table[FEATURE_NAME].to_numpy(np.float64)}
+    return out
+
+
+def calibration_lifts(
+    index: pd.DataFrame, decoded_dir: Path, machine: str
+) -> list[tuple[pd.DataFrame, float]]:
+    """A machine's calibration lifts (index rows flagged ``calibration``) as (table, payload kg),
+    lightest first; a clear error when the machine lacks an empty or a loaded lift."""
+    calibration = index["calibration"].astype(str).str.lower().isin(["true", "1"])
+    rows = index.loc[calibration & (index["machine"].astype(str) == machine)]
+    rows = rows.sort_values("weighbridge_payload_kg")
+    payloads = rows["weighbridge_payload_kg"].astype(float).tolist()
+    if len(rows) < 2 or np.ptp(payloads) < MIN_PAYLOAD_SEPARATION_KG:
+        raise ValueError(
+            f"{machine}: calibration lift missing: need an empty and a near-full lift of known "
+            f"payload (index rows with calibration=True), found payloads {payloads} kg"
+        )
+    out = []
+    for row in rows.to_dict("records"):
+        path = Path(decoded_dir) / str(row.get("path") or f"{row['log_id']}.parquet")
+        out.append((pd.read_parquet(path), float(row["weighbridge_payload_kg"])))
+    return out

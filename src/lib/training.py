@@ -158,6 +158,7 @@ def train_regressor(
     weight_decay: float = 0.0,
     progress: Callable[[str], None] | None = print,
     max_train_windows: int | None = None,
+    epoch_callback: Callable[[int, float], None] | None = None,
 ) -> TrainResult:
     """Fit ``model`` with Adam + L1 on normalized targets; early stopping on val MAE (kg).
 
@@ -165,6 +166,9 @@ def train_regressor(
     torch's global generator (dropout); weight initialization is the caller's (seed_everything
     before building the model). ``max_train_windows`` caps the windows seen per epoch: each
     epoch trains on the first that many of a fresh permutation (a new random subset each epoch).
+    A model with a ``regularization_loss()`` method (e.g. L2 on a layer) has it added to the
+    loss. ``epoch_callback(epoch, val_mae_kg)`` runs after each epoch's validation; it may raise
+    (e.g. ``optuna.TrialPruned``) to stop the run.
     """
     if epochs < 1 or batch_size < 1 or patience < 1:
         raise ValueError("epochs, batch_size and patience must be >= 1")
@@ -178,6 +182,7 @@ def train_regressor(
     rng = np.random.default_rng(seed)
     optimizer = torch.optim.Adam(model.parameters(), lr=lr, weight_decay=weight_decay)
     loss_fn = nn.L1Loss()
+    regularized = callable(getattr(model, "regularization_loss", None))
 
     targets_kg = np.asarray(train.window_targets_kg(), dtype=np.float64)
     full_scale_kg = np.asarray(train.full_scale_kg(), dtype=np.float64)
@@ -205,6 +210,8 @@ def train_regressor(
             x, y, fs = x.to(device), y.to(device), fs.to(device)
             pred = model(x)
             loss = loss_fn(pred, y)
+            if regularized:
+                loss = loss + model.regularization_loss()
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
@@ -241,6 +248,8 @@ def train_regressor(
                 f"val MAE {val_mae_kg:9.1f} kg  {epoch_seconds:7.1f} s  "
                 f"{seq_per_s:8.0f} seq/s{'  *' if improved else ''}"
             )
+        if epoch_callback is not None:
+            epoch_callback(epoch, val_mae_kg)
         if epochs_since_best >= patience:
             result.stopped_early = epoch < epochs
             break

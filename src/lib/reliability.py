@@ -1,0 +1,499 @@
+"""Sensor-data reliability classifiers (thesis 3.4, 4.4): CNN, autoencoder (AE), TL-CNN, gating.
+
+A window is *reliable* when the payload estimator's error on it is below 1 % of the machine's
+full-scale load (1%RER, strict as in ``lib.metrics``). ``normalized_error`` is that error in
+units of the allowed error (1.0 = exactly 1 % of full scale); ``reliable`` is ``< 1``.
+Positive class (as in ``lib.metrics``): "reliable", the window is passed on to the estimator,
+so a false positive is an unreliable window let through and FPR = FP / (FP + TN).
+
+Units of the CNN (3.4.1): ``error_targets`` stores as each window's label (kg) the estimator's
+absolute error in kg, ``normalized_error * 0.01 * full_scale_kg``; ``lib.training`` divides
+labels by full scale, so the trained output of ``ReliabilityCNN`` is ``normalized_error * 0.01``
+(the error as a fraction of full scale, APE_max), ``predict_kg`` gives the predicted absolute
+error in kg, train_regressor's "MAE kg" is the MAE of that predicted error in kg, and
+``predict_normalized_error`` divides back to units of the allowed error. The network computes
+``0.01 * softplus(z)`` so its pre-activation stays of order one.
+
+AE (3.4.2): trained on reliable windows only (``select_windows``); the score is the per-window
+reconstruction MSE, higher = less typical = unreliable. Thresholds on either score are chosen
+for the highest validation accuracy (``best_threshold``); ``classify`` applies one.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import time
+from collections.abc import Callable
+from dataclasses import replace
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import torch
+from numpy.typing import ArrayLike
+from torch import nn
+
+from lib.metrics import RER_THRESHOLD
+from lib.training import PREDICT_BATCH_SIZE, choose_device, predict_kg
+
+if TYPE_CHECKING:
+    from lib.datasets import SequenceData
+
+ALLOWED_ERROR_FRACTION = RER_THRESHOLD
+"""Allowed estimation error as a fraction of full scale (0.01, eq 3.26)."""
+
+
+# ---------------------------------------------------------------------------------------------
+# validation helpers
+
+
+def _float_1d(name: str, values: ArrayLike) -> np.ndarray:
+    """A non-empty, finite, 1-D float64 array, or a clear ValueError."""
+    array = np.asarray(values, dtype=np.float64)
+    if array.ndim != 1:
+        raise ValueError(f"{name} must be one-dimensional, got shape {array.shape}")
+    if array.size == 0:
+        raise ValueError(f"{name} is empty")
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{name} contains NaN or infinite values")
+    return array
+
+
+def _bool_1d(name: str, values: ArrayLike, n: int | None = None) -> np.ndarray:
+    """A 1-D bool array (bools or 0/1 numbers) of length ``n`` when given."""
+    array = np.asarray(values)
+    if array.ndim != 1:
+        raise ValueError(f"{name} must be one-dimensional, got shape {array.shape}")
+    if array.dtype != bool:
+        numeric = np.asarray(array, dtype=np.float64)
+        if not np.all((numeric == 0.0) | (numeric == 1.0)):
+            raise ValueError(f"{name} must be boolean or 0/1")
+        array = numeric == 1.0
+    if n is not None and array.shape[0] != n:
+        raise ValueError(f"{name} has {array.shape[0]} values, expected {n}")
+    return array
+
+
+def _full_scale(full_scale_kg: ArrayLike, n: int) -> np.ndarray:
+    """Full-scale load per window (a scalar is broadcast), positive and finite."""
+    scale = np.asarray(full_scale_kg, dtype=np.float64)
+    if scale.ndim == 0:
+        scale = np.full(n, float(scale))
+    if scale.shape != (n,):
+        raise ValueError(f"full_scale_kg has shape {scale.shape}, expected () or ({n},)")
+    if not np.all(np.isfinite(scale)) or np.any(scale <= 0):
+        raise ValueError("full_scale_kg must be positive and finite")
+    return scale
+
+
+# ---------------------------------------------------------------------------------------------
+# labels (3.4.1)
+
+
+def normalized_error(
+    pred_kg: ArrayLike, true_kg: ArrayLike, full_scale_kg: ArrayLike
+) -> np.ndarray:
+    """|pred - true| in units of the allowed error 0.01 * full scale (1.0 = exactly allowed).
+
+    Computed as APE_max / 0.01 (same rounding as ``lib.metrics.ape_max``), so ``reliable`` agrees
+    bit for bit with ``lib.metrics.reliability_labels``. ``full_scale_kg``: scalar or per window.
+    """
+    pred = _float_1d("pred_kg", pred_kg)
+    true = _float_1d("true_kg", true_kg)
+    if pred.shape != true.shape:
+        raise ValueError(f"shape mismatch: pred_kg {pred.shape} vs true_kg {true.shape}")
+    scale = _full_scale(full_scale_kg, pred.shape[0])
+    return (np.abs(true - pred) / scale) / ALLOWED_ERROR_FRACTION
+
+
+def reliable(normalized: ArrayLike) -> np.ndarray:
+    """True where the normalized error is below 1 (strict, as 1%RER in ``lib.metrics``)."""
+    values = np.asarray(normalized, dtype=np.float64)
+    if values.ndim != 1:
+        raise ValueError(f"normalized must be one-dimensional, got shape {values.shape}")
+    if np.any(np.isnan(values)):
+        raise ValueError("normalized contains NaN")
+    return values < 1.0
+
+
+def error_targets(data: SequenceData, normalized_error: ArrayLike) -> SequenceData:
+    """Copy of ``data`` labelled for the CNN: window label (kg) = normalized error * 0.01 * FS.
+
+    That label is the estimator's absolute error in kg, so ``train_regressor`` (label / full
+    scale) trains the CNN output to ``normalized_error * 0.01``. Labels live on each window's last
+    sample; rows that label no window are NaN so a stale payload can never be read as an error.
+    Distinct windows must have distinct last rows (i.e. distinct starts), else ValueError: two
+    windows could not carry different errors. Features are shared with ``data``.
+    """
+    n = len(data)
+    if n == 0:
+        raise ValueError("error_targets: data holds no window")
+    values = _float_1d("normalized_error", normalized_error)
+    if values.shape[0] != n:
+        raise ValueError(f"normalized_error has {values.shape[0]} values for {n} windows")
+    if np.any(values < 0):
+        raise ValueError("normalized_error must be >= 0")
+    last = np.asarray(data.starts, dtype=np.int64) + (data.length - 1)
+    if np.unique(last).size != n:
+        raise ValueError(
+            "error_targets: windows share a last row (duplicate starts); each window needs its "
+            "own label row"
+        )
+    scale_kg = np.asarray(data.full_scale_kg(), dtype=np.float64)
+    targets = np.full(data.targets_kg.shape[0], np.nan, dtype=np.float32)
+    targets[last] = (values * ALLOWED_ERROR_FRACTION * scale_kg).astype(np.float32)
+    return replace(data, targets_kg=targets, feature_names=list(data.feature_names))
+
+
+def select_windows(data: SequenceData, mask: ArrayLike) -> SequenceData:
+    """The windows of ``data`` where ``mask`` is True (e.g. reliable ones to train the AE).
+
+    Samples and logs are shared with ``data``, only the window starts are subset.
+    """
+    keep = _bool_1d("mask", mask, len(data))
+    if not keep.any():
+        raise ValueError("select_windows: mask keeps no window")
+    return replace(
+        data, starts=np.asarray(data.starts)[keep], feature_names=list(data.feature_names)
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# CNN classifier (4.4, figure 4.6)
+
+
+def _scaled(n: int, width: float) -> int:
+    """Units of a layer of nominal size n under the width multiplier (at least 1)."""
+    return max(1, round(n * width))
+
+
+class ReliabilityCNN(nn.Module):
+    """11 layers: [TD Dense 64, Conv1d 64 k3, Dropout .4] x (64, 48, 32), Flatten, Dense 1.
+
+    ReLU everywhere but the softplus output; valid padding (Keras default), so ``length`` >= 7.
+    Input (batch, time, features); output (batch,) predicted normalized error * 0.01 (fraction of
+    full scale, the unit ``train_regressor`` trains in), computed as ``0.01 * softplus(z)``.
+    """
+
+    def __init__(
+        self,
+        n_features: int,
+        length: int = 20,
+        width: float = 1.0,
+        dropout: float = 0.4,
+        kernel_size: int = 3,
+    ) -> None:
+        super().__init__()
+        if n_features < 1 or width <= 0 or not 0 <= dropout < 1 or kernel_size < 1:
+            raise ValueError("need n_features >= 1, width > 0, 0 <= dropout < 1, kernel >= 1")
+        out_length = length - 3 * (kernel_size - 1)
+        if out_length < 1:
+            raise ValueError(f"length {length} too short for three valid convolutions")
+        self.n_features = n_features
+        self.length = length
+        self.dense = nn.ModuleList()
+        self.conv = nn.ModuleList()
+        self.drop = nn.ModuleList()
+        channels = n_features
+        for units in (64, 48, 32):
+            size = _scaled(units, width)
+            self.dense.append(nn.Linear(channels, size))
+            self.conv.append(nn.Conv1d(size, size, kernel_size))
+            self.drop.append(nn.Dropout(dropout))
+            channels = size
+        self.head = nn.Linear(channels * out_length, 1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(batch, time, features) -> (batch,) normalized error * 0.01."""
+        if x.ndim != 3 or x.shape[1] != self.length or x.shape[2] != self.n_features:
+            raise ValueError(
+                f"expected input (batch, {self.length}, {self.n_features}), got {tuple(x.shape)}"
+            )
+        h = x
+        for dense, conv, drop in zip(self.dense, self.conv, self.drop, strict=True):
+            h = torch.relu(dense(h))  # time-distributed: Linear acts on the last dim
+            h = torch.relu(conv(h.transpose(1, 2))).transpose(1, 2)
+            h = drop(h)
+        # Flatten in Keras order (time-major, channels last) so a ported weight matrix fits.
+        z = self.head(h.reshape(h.shape[0], -1)).squeeze(-1)
+        return ALLOWED_ERROR_FRACTION * nn.functional.softplus(z)
+
+
+def predict_normalized_error(
+    model: nn.Module,
+    data: SequenceData,
+    batch_size: int = PREDICT_BATCH_SIZE,
+    device: torch.device | str | None = None,
+) -> np.ndarray:
+    """Predicted normalized error per window (1.0 = allowed error) of a CNN trained on
+    ``error_targets`` labels; ``data`` may be the original or the relabelled set."""
+    predicted_error_kg = predict_kg(model, data, batch_size=batch_size, device=device)
+    scale_kg = np.asarray(data.full_scale_kg(), dtype=np.float64)
+    return predicted_error_kg / (ALLOWED_ERROR_FRACTION * scale_kg)
+
+
+def transfer_classifier(general: ReliabilityCNN) -> ReliabilityCNN:
+    """TL-CNN (3.4.3): an independent copy of the general classifier, every layer trainable,
+    to fine-tune on one machine with ``train_regressor`` (the general one stays untouched)."""
+    tuned = copy.deepcopy(general)
+    for parameter in tuned.parameters():
+        parameter.requires_grad_(True)
+    tuned.train()
+    return tuned
+
+
+# ---------------------------------------------------------------------------------------------
+# autoencoder (4.4, figure 4.8)
+
+
+class DenseAutoencoder(nn.Module):
+    """Flattened window -> Dense 16, 8, 4 -> Dense 8, 16, length*features; Dropout .2 between.
+
+    ReLU on every layer but the output: the thesis says "all layers used ReLU", but a ReLU output
+    cannot reproduce the negative values of robust-scaled features, so the output is linear.
+    Input and output (batch, time, features).
+    """
+
+    def __init__(self, n_features: int, length: int = 20, dropout: float = 0.2) -> None:
+        super().__init__()
+        if n_features < 1 or length < 1 or not 0 <= dropout < 1:
+            raise ValueError("need n_features >= 1, length >= 1, 0 <= dropout < 1")
+        self.n_features = n_features
+        self.length = length
+        size = n_features * length
+        self.encoder = nn.Sequential(
+            nn.Linear(size, 16),
+            nn.ReLU(),
+            nn.Dropout(dropout),
+            nn.Linear(16, 8),
+            nn.ReLU(),
+            nn.Dropout(dropout),
+            nn.Linear(8, 4),
+            nn.ReLU(),
+        )
+        self.decoder = nn.Sequential(
+            nn.Linear(4, 8),
+            nn.ReLU(),
+            nn.Dropout(dropout),
+            nn.Linear(8, 16),
+            nn.ReLU(),
+            nn.Dropout(dropout),
+            nn.Linear(16, size),
+        )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(batch, time, features) -> reconstruction of the same shape."""
+        if x.ndim != 3 or x.shape[1] != self.length or x.shape[2] != self.n_features:
+            raise ValueError(
+                f"expected input (batch, {self.length}, {self.n_features}), got {tuple(x.shape)}"
+            )
+        return self.decoder(self.encoder(x.reshape(x.shape[0], -1))).reshape(x.shape)
+
+
+def _device_of(model: nn.Module, device: torch.device | str | None) -> torch.device:
+    if device is not None:
+        return torch.device(device)
+    first = next(model.parameters(), None)
+    return first.device if first is not None else choose_device()
+
+
+def reconstruction_error(
+    model: nn.Module,
+    data: SequenceData,
+    batch_size: int = PREDICT_BATCH_SIZE,
+    device: torch.device | str | None = None,
+) -> np.ndarray:
+    """Per-window reconstruction MSE (mean over time and features, squared feature units).
+
+    Eval mode, no grad, batches of ``batch_size`` windows; the AE's unreliability score.
+    """
+    if batch_size < 1:
+        raise ValueError("batch_size must be >= 1")
+    n = len(data)
+    if n == 0:
+        raise ValueError("reconstruction_error: data holds no window")
+    device = _device_of(model, device)
+    model.to(device)
+    out = np.empty(n, dtype=np.float64)
+    was_training = model.training
+    model.eval()
+    try:
+        with torch.no_grad():
+            for start in range(0, n, batch_size):
+                idx = np.arange(start, min(start + batch_size, n), dtype=np.int64)
+                x = torch.from_numpy(np.ascontiguousarray(data.windows(idx), dtype=np.float32))
+                x = x.to(device)
+                mse = ((model(x) - x) ** 2).mean(dim=(1, 2))
+                out[idx] = mse.double().cpu().numpy()
+    finally:
+        model.train(was_training)
+    return out
+
+
+def train_autoencoder(
+    model: nn.Module,
+    train: SequenceData,
+    val: SequenceData,
+    *,
+    epochs: int,
+    batch_size: int,
+    lr: float,
+    patience: int,
+    seed: int,
+    max_train_windows: int | None = None,
+    device: torch.device | str | None = None,
+    progress: Callable[[str], None] | None = print,
+) -> dict[str, Any]:
+    """Fit the AE with Adam + MSE; early stopping on val reconstruction MSE, best weights kept.
+
+    Pass only reliable windows (``select_windows``), thesis 3.4.2. Batches are materialized one
+    at a time with ``windows(idx)``; ``seed`` drives the shuffle and dropout, weight init is the
+    caller's. ``max_train_windows`` caps windows per epoch (a fresh random subset each epoch).
+    Returns ``history`` (per epoch: train_mse, val_mse, seconds), ``best_epoch`` (1-based),
+    ``best_val_mse``, ``stopped_early`` and ``seconds``.
+    """
+    if epochs < 1 or batch_size < 1 or patience < 1:
+        raise ValueError("epochs, batch_size and patience must be >= 1")
+    if len(train) == 0 or len(val) == 0:
+        raise ValueError("train and val must both hold at least one window")
+    if max_train_windows is not None and max_train_windows < 1:
+        raise ValueError("max_train_windows must be >= 1 or None")
+    device = torch.device(device) if device is not None else choose_device()
+    model.to(device)
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    optimizer = torch.optim.Adam(model.parameters(), lr=lr)
+    n_train = len(train)
+    n_per_epoch = n_train if max_train_windows is None else min(n_train, max_train_windows)
+    history: list[dict[str, float]] = []
+    best_val, best_epoch, since_best = math.inf, 0, 0
+    best_state: dict[str, torch.Tensor] | None = None
+    stopped_early = False
+    t_run = time.perf_counter()
+    for epoch in range(1, epochs + 1):
+        t_epoch = time.perf_counter()
+        model.train()
+        order = rng.permutation(n_train)[:n_per_epoch]
+        sq_sum = torch.zeros((), dtype=torch.float64, device=device)
+        for start in range(0, n_per_epoch, batch_size):
+            idx = np.sort(order[start : start + batch_size])
+            x = torch.from_numpy(np.ascontiguousarray(train.windows(idx), dtype=np.float32))
+            x = x.to(device)
+            loss = nn.functional.mse_loss(model(x), x)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            sq_sum += loss.detach().double() * idx.size
+        train_mse = float(sq_sum.item()) / n_per_epoch
+        if not math.isfinite(train_mse):
+            raise RuntimeError(f"training diverged at epoch {epoch}: train MSE {train_mse}")
+        val_mse = float(np.mean(reconstruction_error(model, val, device=device)))
+        seconds = time.perf_counter() - t_epoch
+        improved = val_mse < best_val
+        if improved:
+            best_val, best_epoch, since_best = val_mse, epoch, 0
+            best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+        else:
+            since_best += 1
+        history.append(
+            {"epoch": epoch, "train_mse": train_mse, "val_mse": val_mse, "seconds": seconds}
+        )
+        if progress is not None:
+            progress(
+                f"epoch {epoch:3d}/{epochs}  train MSE {train_mse:.5f}  val MSE {val_mse:.5f}  "
+                f"{seconds:6.1f} s{'  *' if improved else ''}"
+            )
+        if since_best >= patience:
+            stopped_early = epoch < epochs
+            break
+    if best_state is not None:
+        model.load_state_dict(best_state)
+    return {
+        "history": history,
+        "best_epoch": best_epoch,
+        "best_val_mse": best_val,
+        "stopped_early": stopped_early,
+        "seconds": time.perf_counter() - t_run,
+    }
+
+
+# ---------------------------------------------------------------------------------------------
+# thresholds
+
+
+def best_threshold(
+    score: ArrayLike, reliable_true: ArrayLike, higher_means_unreliable: bool = True
+) -> tuple[float, float]:
+    """(threshold, accuracy_pct) with the highest accuracy of ``classify`` on these windows.
+
+    Every distinct cut of the sorted scores is evaluated with cumulative sums (O(n log n)); the
+    threshold is the midpoint between the two scores around the cut (just beside the extreme
+    score when everything or nothing is reliable). Ties: the cut that calls the fewest windows
+    reliable wins, the conservative choice that never raises FPR.
+    """
+    values = _float_1d("score", score)
+    truth = _bool_1d("reliable_true", reliable_true, values.shape[0])
+    s = values if higher_means_unreliable else -values  # now: reliable iff s < threshold
+    order = np.argsort(s, kind="stable")
+    s, truth_sorted = s[order], truth[order]
+    n = s.shape[0]
+    group_end = np.append(np.flatnonzero(np.diff(s) != 0), n - 1)  # last index per value
+    reliable_upto = np.concatenate([[0], np.cumsum(truth_sorted)[group_end]])
+    count_upto = np.concatenate([[0], group_end + 1])
+    n_unreliable = n - int(np.count_nonzero(truth))
+    # cut k: the k smallest distinct values are called reliable
+    correct = reliable_upto + n_unreliable - (count_upto - reliable_upto)
+    k = int(np.argmax(correct))  # first maximum = fewest windows called reliable
+    uniq = s[group_end]
+    if k == 0:
+        threshold = float(uniq[0])
+    elif k == uniq.shape[0]:
+        threshold = float(np.nextafter(uniq[-1], np.inf))
+    else:
+        low, high = float(uniq[k - 1]), float(uniq[k])
+        mid = low / 2 + high / 2  # no overflow; lies in [low, high]
+        threshold = mid if mid > low else high
+    if not higher_means_unreliable:
+        threshold = -threshold
+    return threshold, float(100.0 * correct[k] / n)
+
+
+def classify(
+    score: ArrayLike, threshold: float, higher_means_unreliable: bool = True
+) -> np.ndarray:
+    """Predicted reliable: ``score < threshold`` (``score > threshold`` for a score where
+    higher means more reliable)."""
+    values = _float_1d("score", score)
+    if math.isnan(threshold):
+        raise ValueError("threshold is NaN")
+    return values < threshold if higher_means_unreliable else values > threshold
+
+
+# ---------------------------------------------------------------------------------------------
+# gating (5.6)
+
+
+def gate_summary(
+    pred_kg: ArrayLike, true_kg: ArrayLike, full_scale_kg: ArrayLike, keep: ArrayLike
+) -> dict[str, float | int | None]:
+    """End-to-end effect of passing only ``keep`` windows to the estimator (thesis 5.6).
+
+    ``coverage_pct`` share kept; 1%RER and MAE over all windows and over the kept ones; kept
+    values are None (JSON null, never NaN) when nothing is kept.
+    """
+    error = normalized_error(pred_kg, true_kg, full_scale_kg)
+    pred = np.asarray(pred_kg, dtype=np.float64)
+    true = np.asarray(true_kg, dtype=np.float64)
+    kept = _bool_1d("keep", keep, error.shape[0])
+    abs_kg = np.abs(true - pred)
+    ok = reliable(error)
+    n, n_kept = int(error.shape[0]), int(np.count_nonzero(kept))
+    return {
+        "n": n,
+        "n_kept": n_kept,
+        "coverage_pct": 100.0 * n_kept / n,
+        "rer1_pct_all": float(100.0 * np.mean(ok)),
+        "rer1_pct_kept": float(100.0 * np.mean(ok[kept])) if n_kept else None,
+        "mae_kg_all": float(np.mean(abs_kg)),
+        "mae_kg_kept": float(np.mean(abs_kg[kept])) if n_kept else None,
+    }
