@@ -133,7 +133,7 @@ stages:
       - decode.rate_hz
       - mechanical
     outs:
-      - ${mechanical.out_dir}
+      - ${mechanical.estimates_dir}
       - reports/executed/04_mechanical.ipynb:
           cache: false
       - reports/04_mechanical.html:
@@ -144,4 +144,39 @@ stages:
           cache: false
     metrics:
       - reports/metrics/mechanical.json:
+          cache: false
+
+  specific:
+    cmd: python -m lib.stage specific
+    deps:
+      - notebooks/05_specific.ipynb
+      - src/lib/stage.py
+      - src/lib/datasets.py
+      - src/lib/mechanics.py
+      - src/lib/models.py
+      - src/lib/search.py
+      - src/lib/training.py
+      - src/lib/metrics.py
+      - src/lib/figures.py
+      - src/lib/thesis.py
+      - data/decoded
+      - ${mechanical.estimates_dir}
+    params:
+      - seed
+      - features
+      - windows
+      - mechanical.estimates_dir
+      - specific
+    outs:
+      - ${specific.model_dir}
+      - reports/executed/05_specific.ipynb:
+          cache: false
+      - reports/05_specific.html:
+          cache: false
+      - reports/figures/specific:
+          cache: false
+      - reports/timing/specific.json:
+          cache: false
+    metrics:
+      - reports/metrics/specific.json:
           cache: false

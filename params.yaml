@@ -76,7 +76,7 @@ feature_importance:
 
 mechanical: # thesis 3.1 torque-balance model, calibrated per machine from its own two lifts
   machine: L120H # Table 4.1 is reported for this machine; every machine gets the feature
-  out_dir: data/mechanical # per-log estimates (the deep models' mechanical feature) + calibration.json
+  estimates_dir: data/mechanical # per-log estimates (the deep models' mechanical feature) + calibration.json
   stop_margin_deg: 5.0 # samples within this of the lower end stop are not weighed
   fixed: {area_ratio: 0.5} # rod/head area ratio held (rod ~0.7 x bore): unidentifiable with a vented rod side
   n_starts: 8 # Levenberg-Marquardt starts
@@ -87,3 +87,22 @@ mechanical: # thesis 3.1 torque-balance model, calibrated per machine from its o
   process_fraction_per_sqrt_s: 0.005
   min_measurement_fraction: 0.005 # measurement std floor, of full scale
   gate_sigma: 3.0
+
+specific: # thesis 3.2: deep model for one machine, architecture search + final training
+  machine: L120H
+  model_dir: data/specific # checkpoint (state_dict), chosen config, optuna study
+  storage: null # optuna storage URL (e.g. postgresql://...); null: sqlite file in model_dir
+  use_mechanical: true # the mechanical estimate (stage 04) as an extra input (thesis 5.1)
+  width: 0.1 # width multiplier of every layer (thesis profile: 1.0, the thesis's widths)
+  noise_std: 0.1 # jitter, scaled units (fraction of each feature's IQR)
+  label_noise_fraction: 0.005 # jitter of the payload label, of full scale
+  n_trials: 12 # optuna trials (random sampler + Hyperband pruner)
+  search_epochs: 6 # Hyperband's maximum resource (epochs) per trial
+  search_min_epochs: 1
+  search_max_train_windows: 8000 # per search epoch
+  epochs: 20 # final training, early stopping on validation
+  patience: 4
+  batch_size: 256
+  learning_rate: 0.001 # used only if the search returns none
+  max_train_windows: 30000 # per epoch (a fresh random subset each epoch)
+  final_seeds: [0, 1]

@@ -14,3 +14,13 @@ feature_importance:
   shuffle_seeds: [0]
   shuffle_repeats: 1
   max_train_windows: 3000
+mechanical:
+  n_starts: 3
+specific:
+  n_trials: 3
+  search_epochs: 2
+  search_max_train_windows: 1500
+  epochs: 2
+  patience: 1
+  max_train_windows: 2000
+  final_seeds: [0]

@@ -10,3 +10,14 @@ simulate:
   n_payloads_overrides: {L120H: 16}
   workers: 8
   step_hz: 1000.0
+mechanical:
+  n_starts: 16
+specific:
+  width: 1.0 # the thesis's widths (about 3.7 M parameters)
+  n_trials: 100
+  search_epochs: 27 # Hyperband brackets 1, 3, 9, 27 epochs
+  search_max_train_windows: null # every window, every epoch
+  epochs: 60
+  patience: 8
+  max_train_windows: null
+  final_seeds: [0, 1, 2]

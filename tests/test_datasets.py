@@ -478,6 +478,34 @@ def test_jitter_doubles_and_mirrors_windows(tmp_path: Path) -> None:
         ds.jitter(data, {"nope": 1.0}, 1.0, seed=0)
 
 
+def test_model_splits_scale_on_train_and_jitter_only_train_and_val(tmp_path: Path) -> None:
+    """Scaler from raw train windows; train/val doubled with per-machine label noise; test clean."""
+    tables = {f"L{k}": make_table(400, seed=k) for k in range(6)}
+    meta = {f"L{k}": {"full_scale_load_kg": 1000.0 if k % 2 else 100000.0} for k in range(6)}
+    index = write_decoded(tmp_path, tables, meta)
+    data = ds.build_sequences(index, tmp_path, SEL, length=10)
+    split = {"train": ["L0", "L1", "L2", "L3"], "val": ["L4"], "test": ["L5"]}
+    train, val, test, scaler = ds.model_splits(data, split, 0.0, 0.01, seed=3)
+    ref = ds.WindowScaler().fit(data.subset_logs(split["train"]))
+    np.testing.assert_array_equal(scaler.center_, ref.center_)
+    assert len(train) == 2 * len(data.subset_logs(split["train"]))
+    assert len(val) == 2 * len(data.subset_logs(["L4"]))
+    np.testing.assert_array_equal(
+        test.windows(), scaler.transform(data.subset_logs(["L5"])).windows()
+    )
+    w = len(train) // 2
+    noise = train.window_targets_kg(np.arange(w, 2 * w)) - train.window_targets_kg(np.arange(w))
+    fs = train.full_scale_kg(np.arange(w))
+    assert 0.5 < np.std(noise[fs == 1000.0]) / 10.0 < 1.5  # 1 % of each machine's full scale
+    assert 0.5 < np.std(noise[fs == 100000.0]) / 1000.0 < 1.5
+    again = ds.model_splits(data, split, 0.0, 0.01, seed=3)[0]
+    np.testing.assert_array_equal(again.targets_kg, train.targets_kg)
+    with pytest.raises(ValueError, match="'val' holds no log"):
+        ds.model_splits(data, {"train": ["L0"], "val": [], "test": ["L5"]}, 0.1, 0.0, seed=0)
+    with pytest.raises(ValueError, match="one value per sample"):
+        ds.jitter(data, 0.1, np.ones(3), seed=0)
+
+
 @pytest.mark.skipif(not (REAL_DECODED / "index.csv").exists(), reason="no data/decoded")
 def test_smoke_real_decoded_dir() -> None:
     """The real decode output builds: finite windows, lowering excluded, scaler on train logs."""

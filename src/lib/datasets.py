@@ -530,7 +530,7 @@ class WindowScaler:
 def jitter(
     data: SequenceData,
     noise_std: float | Mapping[str, float],
-    label_noise_kg: float,
+    label_noise_kg: float | np.ndarray,
     seed: int,
 ) -> SequenceData:
     """Originals + one jittered copy of every sample (thesis 3.5.6); windows of the copy mirror
@@ -539,7 +539,8 @@ def jitter(
     The copy's features get i.i.d. Gaussian noise of std ``noise_std`` (per feature name if a
     mapping; unnamed features get none), in the units of ``data`` (scaled data: thesis variance
     1 = std 1). Each copied sample's label gets its own N(0, label_noise_kg^2) draw, so every
-    augmented window (labelled by its last sample) has a unique payload. Memory doubles.
+    augmented window (labelled by its last sample) has a unique payload; ``label_noise_kg`` may be
+    one value per sample (e.g. a fraction of each machine's full scale). Memory doubles.
     """
     n, n_feat = data.features.shape
     if isinstance(noise_std, Mapping):
@@ -549,13 +550,16 @@ def jitter(
         std = np.array([float(noise_std.get(f, 0.0)) for f in data.feature_names])
     else:
         std = np.full(n_feat, float(noise_std))
-    if np.any(std < 0) or label_noise_kg < 0:
+    label_std = np.asarray(label_noise_kg, dtype=np.float64)
+    if label_std.ndim not in (0, 1) or (label_std.ndim == 1 and label_std.shape != (n,)):
+        raise ValueError(f"label_noise_kg must be a number or one value per sample ({n})")
+    if np.any(std < 0) or np.any(label_std < 0):
         raise ValueError("noise_std and label_noise_kg must be >= 0")
     rng = np.random.default_rng(seed)
     noisy = rng.standard_normal((n, n_feat), dtype=np.float32)
     noisy *= std.astype(np.float32)
     noisy += data.features
-    noisy_targets = data.targets_kg + (rng.standard_normal(n) * label_noise_kg).astype(np.float32)
+    noisy_targets = data.targets_kg + (rng.standard_normal(n) * label_std).astype(np.float32)
     return replace(
         data,
         features=np.concatenate([data.features, noisy]),
@@ -564,3 +568,39 @@ def jitter(
         starts=np.concatenate([data.starts, data.starts + n]),
         feature_names=list(data.feature_names),
     )
+
+
+def sample_full_scale_kg(data: SequenceData) -> np.ndarray:
+    """Full-scale load (kg) of every *sample*'s machine (``full_scale_kg`` is per window)."""
+    return data.logs[FULL_SCALE_COLUMN].to_numpy(dtype=np.float64)[data.log_pos]
+
+
+def model_splits(
+    data: SequenceData,
+    split: Mapping[str, Sequence[str]],
+    noise_std: float | Mapping[str, float],
+    label_noise_fraction: float,
+    seed: int,
+    scaler: WindowScaler | None = None,
+) -> tuple[SequenceData, SequenceData, SequenceData, WindowScaler]:
+    """Train/val/test of ``data`` by ``split`` log ids, scaled, train and val jittered (3.5.6).
+
+    The scaler is fitted on the raw training windows unless one is given (fine-tuning keeps the
+    general model's); noise is in scaled units, label noise a fraction of each machine's full
+    scale. Test data is never augmented. An empty split is an error naming it.
+    """
+    parts = {}
+    for name in ("train", "val", "test"):
+        ids = list(split.get(name, []))
+        if not ids:
+            raise ValueError(f"split {name!r} holds no log")
+        parts[name] = data.subset_logs(ids)
+    scaler = scaler or WindowScaler().fit(parts["train"])
+    out = []
+    for k, name in enumerate(("train", "val", "test")):
+        scaled = scaler.transform(parts[name])
+        if name != "test":
+            label_std = label_noise_fraction * sample_full_scale_kg(scaled)
+            scaled = jitter(scaled, noise_std, label_std, seed=seed + k)
+        out.append(scaled)
+    return out[0], out[1], out[2], scaler
