@@ -180,3 +180,138 @@ stages:
     metrics:
       - reports/metrics/specific.json:
           cache: false
+
+  transfer:
+    cmd: python -m lib.stage transfer
+    deps:
+      - notebooks/06_transfer.ipynb
+      - src/lib/stage.py
+      - src/lib/datasets.py
+      - src/lib/mechanics.py
+      - src/lib/models.py
+      - src/lib/training.py
+      - src/lib/metrics.py
+      - src/lib/figures.py
+      - src/lib/thesis.py
+      - data/decoded
+      - ${mechanical.estimates_dir}
+      - ${specific.model_dir}/config.json
+    params:
+      - seed
+      - features
+      - windows
+      - mechanical.estimates_dir
+      - specific.machine
+      - specific.model_dir
+      - specific.noise_std
+      - specific.label_noise_fraction
+      - transfer
+    outs:
+      - ${transfer.transfer_dir}
+      - reports/executed/06_transfer.ipynb:
+          cache: false
+      - reports/06_transfer.html:
+          cache: false
+      - reports/figures/transfer:
+          cache: false
+      - reports/timing/transfer.json:
+          cache: false
+    metrics:
+      - reports/metrics/transfer.json:
+          cache: false
+    plots:
+      - reports/plots/transfer_payloads.csv:
+          cache: false
+      - reports/plots/transfer_sequences.csv:
+          cache: false
+
+  classifiers:
+    cmd: python -m lib.stage classifiers
+    deps:
+      - notebooks/07_classifiers.ipynb
+      - src/lib/stage.py
+      - src/lib/datasets.py
+      - src/lib/mechanics.py
+      - src/lib/models.py
+      - src/lib/training.py
+      - src/lib/reliability.py
+      - src/lib/metrics.py
+      - src/lib/figures.py
+      - src/lib/thesis.py
+      - data/decoded
+      - ${mechanical.estimates_dir}
+      - ${transfer.transfer_dir}
+    params:
+      - seed
+      - features
+      - windows
+      - mechanical.estimates_dir
+      - specific.machine
+      - transfer.transfer_dir
+      - transfer.finetune_lr
+      - classifiers
+    outs:
+      - reports/executed/07_classifiers.ipynb:
+          cache: false
+      - reports/07_classifiers.html:
+          cache: false
+      - reports/figures/classifiers:
+          cache: false
+      - reports/timing/classifiers.json:
+          cache: false
+    metrics:
+      - reports/metrics/classifiers.json:
+          cache: false
+
+  report: # reads the other stages' metrics, timings and figures (never their notebooks or HTML)
+    cmd: python -m lib.stage report
+    deps:
+      - notebooks/08_report.ipynb
+      - src/lib/stage.py
+      - src/lib/report.py
+      - src/lib/thesis.py
+      - reports/metrics/simulate.json
+      - reports/metrics/decode.json
+      - reports/metrics/autocorrelation.json
+      - reports/metrics/feature_importance.json
+      - reports/metrics/mechanical.json
+      - reports/metrics/specific.json
+      - reports/metrics/transfer.json
+      - reports/metrics/classifiers.json
+      - reports/figures/simulate
+      - reports/figures/decode
+      - reports/figures/autocorrelation
+      - reports/figures/feature_importance
+      - reports/figures/mechanical
+      - reports/figures/specific
+      - reports/figures/transfer
+      - reports/figures/classifiers
+    params:
+      - profile
+      - seed
+    outs:
+      - reports/index.html:
+          cache: false
+      - reports/executed/08_report.ipynb:
+          cache: false
+      - reports/08_report.html:
+          cache: false
+      - reports/timing/report.json:
+          cache: false
+    metrics:
+      - reports/metrics/report.json:
+          cache: false
+
+plots: # `dvc plots show`: the fine-tuning curves of Figure 4.5 (mean over curve seeds)
+  - figure_4_5a:
+      template: linear
+      title: "Figure 4.5a: L120H test MAE [kg] against distinct known payloads"
+      x: n_unique_payloads
+      y:
+        reports/plots/transfer_payloads.csv: [all, five, four, scratch]
+  - figure_4_5b:
+      template: linear
+      title: "Figure 4.5b: L120H test MAE [kg] against training sequences (best fine-tuning variant vs from scratch)"
+      x: n_sequences
+      y:
+        reports/plots/transfer_sequences.csv: [fine_tuned, scratch]

@@ -106,3 +106,34 @@ specific: # thesis 3.2: deep model for one machine, architecture search + final 
   learning_rate: 0.001 # used only if the search returns none
   max_train_windows: 30000 # per epoch (a fresh random subset each epoch)
   final_seeds: [0, 1]
+
+transfer: # thesis 3.3: general model on the other machines, fine-tuned to the L120H
+  transfer_dir: data/transfer # general.pt, finetuned.pt (the estimator the classifiers judge)
+  general_variants: [original, wide] # thesis 3.3.1; chosen by validation MAE
+  general_epochs: 12
+  general_patience: 3
+  general_max_train_windows: 30000
+  finetune_variants: [all, five, four] # trainable layers (thesis 3.3.2)
+  payload_counts: [1, 2, 4, 8] # distinct known payloads; all training payloads are always added
+  sequence_fractions: [0.1, 0.3, 1.0] # Figure 4.5b, of the windows at the best payload count
+  finetune_epochs: 8 # fine-tuning and from-scratch runs of the curves
+  finetune_patience: 3
+  finetune_lr: 0.0005
+  finetune_max_train_windows: 6000 # per epoch
+  curve_seeds: [0, 1] # every curve point: mean and band over these
+  batch_size: 256
+
+classifiers: # thesis 3.4: reliability of the fine-tuned estimator's input windows
+  tl_machine: L150H # the TL-CNN's second machine (its general classifier sees two machines)
+  label_folds: 3 # cross-fitted labels for the classifiers' own training and validation logs
+  label_epochs: 4 # fixed fine-tuning epochs of each label estimator
+  label_max_train_windows: 6000
+  cnn_width: 1.0 # the thesis's CNN widths (64/48/32)
+  epochs: 10
+  patience: 3
+  batch_size: 256
+  learning_rate: 0.001
+  max_train_windows: 20000
+  ae_epochs: 15
+  tl_finetune_epochs: 4 # fine-tuning the general classifier to the target machine
+  tl_finetune_lr: 0.0003

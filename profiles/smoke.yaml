@@ -24,3 +24,22 @@ specific:
   patience: 1
   max_train_windows: 2000
   final_seeds: [0]
+transfer:
+  general_epochs: 2
+  general_patience: 1
+  general_max_train_windows: 2000
+  payload_counts: [1]
+  sequence_fractions: [0.5, 1.0]
+  finetune_epochs: 2
+  finetune_patience: 1
+  finetune_max_train_windows: 1000
+  curve_seeds: [0]
+classifiers:
+  label_folds: 2
+  label_epochs: 1
+  label_max_train_windows: 1000
+  epochs: 2
+  patience: 1
+  max_train_windows: 2000
+  ae_epochs: 2
+  tl_finetune_epochs: 1

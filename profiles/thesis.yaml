@@ -21,3 +21,22 @@ specific:
   patience: 8
   max_train_windows: null
   final_seeds: [0, 1, 2]
+transfer:
+  general_epochs: 60
+  general_patience: 8
+  general_max_train_windows: null
+  payload_counts: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12]
+  sequence_fractions: [0.05, 0.1, 0.2, 0.4, 0.7, 1.0]
+  finetune_epochs: 40
+  finetune_patience: 6
+  finetune_max_train_windows: null
+  curve_seeds: [0, 1, 2]
+classifiers:
+  label_folds: 5
+  label_epochs: 20
+  label_max_train_windows: null
+  epochs: 60
+  patience: 8
+  max_train_windows: null
+  ae_epochs: 60
+  tl_finetune_epochs: 20

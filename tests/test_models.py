@@ -437,3 +437,19 @@ def test_frozen_layers_do_not_change_when_trained() -> None:
         assert changed == (name not in frozen_names), name
     assert not model.train().bn_conv.training and model.bn_rnn.training
     assert np.isfinite(model.regularization_loss().item())
+
+
+def test_fine_tune_copy_leaves_the_general_model_alone():
+    from lib.models import PayloadRegressor, RegressorConfig, fine_tune_copy
+
+    general = PayloadRegressor(RegressorConfig(width=0.02), 4, 20)
+    before = {k: v.clone() for k, v in general.state_dict().items()}
+    a = fine_tune_copy(general, "four", seed=3)
+    b = fine_tune_copy(general, "four", seed=3)
+    assert general.fine_tune_hidden is None and a.fine_tune_hidden is not None
+    for k, v in general.state_dict().items():
+        assert torch.equal(v, before[k])
+    for (k, va), vb in zip(a.state_dict().items(), b.state_dict().values(), strict=True):
+        assert torch.equal(va, vb), k  # same seed, same new head
+    frozen = [n for n, p in a.named_parameters() if not p.requires_grad]
+    assert frozen and all(p.requires_grad for p in general.parameters())

@@ -46,9 +46,18 @@ def test_stage_follows_the_convention(name: str) -> None:
 
 
 def test_reports_are_never_dependencies() -> None:
+    """Executed notebooks and HTML are never deps; only the study report reads other stages'
+    metrics and figures (it is their summary), and no model stage reads any report output."""
     for name, spec in STAGES.items():
         for dep in spec.get("deps", []):
+            if name == "report" and dep.startswith(("reports/metrics/", "reports/figures/")):
+                assert not dep.startswith("reports/metrics/report"), "the report reads itself"
+                continue
             assert not dep.startswith("reports/"), f"{name} depends on report output {dep}"
+    report_deps = set(STAGES["report"]["deps"])
+    for name in STAGES:
+        if name != "report":
+            assert f"reports/metrics/{name}.json" in report_deps, f"report misses {name}"
 
 
 def test_ground_truth_is_read_by_no_downstream_stage() -> None:

@@ -12,6 +12,7 @@ from _fakes import FakeSequences
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from lib import reliability
 from lib.datasets import FULL_SCALE_COLUMN, SequenceData
 from lib.metrics import classification_metrics, reliability_labels
 from lib.reliability import (
@@ -340,3 +341,35 @@ def test_gate_summary_nothing_kept_is_json_safe() -> None:
         gate_summary([1.0, 2.0], [1.0, 2.0], 4000.0, [True])
     with pytest.raises(ValueError):
         gate_summary([], [], 4000.0, [])
+
+
+def test_out_of_fold_errors_never_use_a_windows_own_log(sets) -> None:
+    """Each fold's model is fitted without the held-out logs; errors land on the right windows."""
+    data = sets["train"]
+    seen: list[set[str]] = []
+
+    class LogMean(torch.nn.Module):
+        """Predicts the mean normalized payload of its training logs (a stand-in estimator)."""
+
+        def __init__(self, value: float) -> None:
+            super().__init__()
+            self.value = torch.nn.Parameter(torch.tensor(value), requires_grad=False)
+
+        def forward(self, x: torch.Tensor) -> torch.Tensor:
+            return self.value.expand(x.shape[0])
+
+    def fit(train: SequenceData) -> torch.nn.Module:
+        seen.append(set(train.logs["log_id"]))
+        unit = train.window_targets_kg() / train.full_scale_kg()
+        return LogMean(float(unit.mean()))
+
+    errors = reliability.out_of_fold_errors(data, fit, n_folds=3, seed=0)
+    assert errors.shape == (len(data),) and np.all(errors >= 0)
+    all_logs = set(data.logs["log_id"])
+    held_out = [all_logs - s for s in seen]
+    assert len(seen) == 3 and set().union(*held_out) == all_logs
+    assert all(not (a & b) for i, a in enumerate(held_out) for b in held_out[i + 1 :])
+    again = reliability.out_of_fold_errors(data, fit, n_folds=3, seed=0)
+    np.testing.assert_array_equal(errors, again)
+    with pytest.raises(ValueError, match="folds"):
+        reliability.out_of_fold_errors(data, fit, n_folds=1, seed=0)

@@ -604,3 +604,31 @@ def model_splits(
             scaled = jitter(scaled, noise_std, label_std, seed=seed + k)
         out.append(scaled)
     return out[0], out[1], out[2], scaler
+
+
+def payload_subset(
+    logs: pd.DataFrame, log_ids: Sequence[str], n_payloads: int, seed: int
+) -> list[str]:
+    """The ids among ``log_ids`` whose payload is one of ``n_payloads`` distinct payloads drawn at
+    random (seeded): fine-tuning data of a known-payload budget (thesis 4.3, Figure 4.5a)."""
+    rows = logs.loc[logs["log_id"].astype(str).isin([str(x) for x in log_ids])]
+    levels = np.sort(rows[LABEL_COLUMN].astype(float).unique())
+    if not 1 <= n_payloads <= levels.size:
+        raise ValueError(
+            f"n_payloads must be in 1..{levels.size} (distinct payloads), got {n_payloads}"
+        )
+    chosen = np.random.default_rng([int(seed), int(n_payloads)]).choice(
+        levels, n_payloads, replace=False
+    )
+    keep = rows[LABEL_COLUMN].astype(float).isin(chosen)
+    return sorted(rows.loc[keep, "log_id"].astype(str))
+
+
+def subsample_windows(data: SequenceData, fraction: float, seed: int) -> SequenceData:
+    """A random ``fraction`` of the windows (at least one), in their original order: the
+    sequence budget of Figure 4.5b. Samples are shared, not copied."""
+    if not 0 < fraction <= 1:
+        raise ValueError(f"fraction must be in (0, 1], got {fraction}")
+    n = max(1, _round_half_up(fraction * len(data)))
+    keep = np.sort(np.random.default_rng(seed).choice(len(data), n, replace=False))
+    return replace(data, starts=data.starts[keep])

@@ -25,9 +25,9 @@ from numpy.typing import ArrayLike
 RER_THRESHOLD = 0.01  # 1 % of full scale (eq 3.26)
 
 
-def _as_1d_float(name: str, values: ArrayLike) -> np.ndarray:
-    """A non-empty, finite, one-dimensional float array, or a clear ValueError."""
-    array = np.asarray(values, dtype=float)
+def finite_1d(name: str, values: ArrayLike) -> np.ndarray:
+    """A non-empty, finite, one-dimensional float64 array, or a clear ValueError naming it."""
+    array = np.asarray(values, dtype=np.float64)
     if array.ndim != 1:
         raise ValueError(f"{name} must be one-dimensional, got shape {array.shape}")
     if array.size == 0:
@@ -39,8 +39,8 @@ def _as_1d_float(name: str, values: ArrayLike) -> np.ndarray:
 
 def _pair(y_true_kg: ArrayLike, y_pred_kg: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Validated true and predicted payloads of equal length."""
-    y_true = _as_1d_float("y_true_kg", y_true_kg)
-    y_pred = _as_1d_float("y_pred_kg", y_pred_kg)
+    y_true = finite_1d("y_true_kg", y_true_kg)
+    y_pred = finite_1d("y_pred_kg", y_pred_kg)
     if y_true.shape != y_pred.shape:
         raise ValueError(f"shape mismatch: y_true_kg {y_true.shape} vs y_pred_kg {y_pred.shape}")
     return y_true, y_pred
@@ -112,27 +112,29 @@ def regression_metrics(
     }
 
 
-def _as_1d_bool(name: str, values: ArrayLike) -> np.ndarray:
-    """A non-empty 1-D boolean array; accepts bools or 0/1 numbers, rejects anything else."""
+def bool_1d(name: str, values: ArrayLike, n: int | None = None) -> np.ndarray:
+    """A non-empty 1-D boolean array (bools or 0/1 numbers), of length ``n`` when given."""
     array = np.asarray(values)
     if array.ndim != 1:
         raise ValueError(f"{name} must be one-dimensional, got shape {array.shape}")
     if array.size == 0:
         raise ValueError(f"{name} is empty")
-    if array.dtype == bool:
-        return array
-    numeric = np.asarray(array, dtype=float)
-    if np.any(np.isnan(numeric)):
-        raise ValueError(f"{name} contains NaN")
-    if not np.all((numeric == 0.0) | (numeric == 1.0)):
-        raise ValueError(f"{name} must be boolean or 0/1")
-    return numeric == 1.0
+    if array.dtype != bool:
+        numeric = np.asarray(array, dtype=float)
+        if np.any(np.isnan(numeric)):
+            raise ValueError(f"{name} contains NaN")
+        if not np.all((numeric == 0.0) | (numeric == 1.0)):
+            raise ValueError(f"{name} must be boolean or 0/1")
+        array = numeric == 1.0
+    if n is not None and array.shape[0] != n:
+        raise ValueError(f"{name} has {array.shape[0]} values, expected {n}")
+    return array
 
 
 def confusion_matrix(reliable_true: ArrayLike, reliable_pred: ArrayLike) -> np.ndarray:
     """2x2 counts [[TN, FP], [FN, TP]], rows = truth, columns = prediction; positive = reliable."""
-    truth = _as_1d_bool("reliable_true", reliable_true)
-    pred = _as_1d_bool("reliable_pred", reliable_pred)
+    truth = bool_1d("reliable_true", reliable_true)
+    pred = bool_1d("reliable_pred", reliable_pred)
     if truth.shape != pred.shape:
         raise ValueError(
             f"shape mismatch: reliable_true {truth.shape} vs reliable_pred {pred.shape}"

@@ -44,6 +44,7 @@ running statistics are buffers), so 2·channels are added per BatchNorm tracking
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
@@ -349,6 +350,18 @@ def set_trainable(model: PayloadRegressor, variant: str) -> int:
             p.requires_grad_(trainable)
     model.train(model.training)  # re-applies the frozen-BatchNorm eval mode
     return count_parameters(model, trainable_only=True)
+
+
+def fine_tune_copy(
+    general: PayloadRegressor, variant: str, seed: int, hidden: int = FINE_TUNE_HIDDEN
+) -> PayloadRegressor:
+    """A fine-tuning model (thesis 3.3.2): a deep copy of ``general`` (never modified) with the
+    new Dense(hidden) + output head, seeded, and ``set_trainable(variant)`` applied."""
+    model = copy.deepcopy(general)
+    torch.manual_seed(seed)
+    replace_head(model, hidden)
+    set_trainable(model, variant)
+    return model
 
 
 def count_parameters(model: nn.Module, trainable_only: bool = False) -> int:

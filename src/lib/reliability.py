@@ -33,8 +33,8 @@ import torch
 from numpy.typing import ArrayLike
 from torch import nn
 
-from lib.metrics import RER_THRESHOLD
-from lib.training import PREDICT_BATCH_SIZE, choose_device, predict_kg
+from lib.metrics import RER_THRESHOLD, bool_1d, finite_1d
+from lib.training import PREDICT_BATCH_SIZE, check_fit_args, choose_device, predict_kg
 
 if TYPE_CHECKING:
     from lib.datasets import SequenceData
@@ -45,33 +45,6 @@ ALLOWED_ERROR_FRACTION = RER_THRESHOLD
 
 # ---------------------------------------------------------------------------------------------
 # validation helpers
-
-
-def _float_1d(name: str, values: ArrayLike) -> np.ndarray:
-    """A non-empty, finite, 1-D float64 array, or a clear ValueError."""
-    array = np.asarray(values, dtype=np.float64)
-    if array.ndim != 1:
-        raise ValueError(f"{name} must be one-dimensional, got shape {array.shape}")
-    if array.size == 0:
-        raise ValueError(f"{name} is empty")
-    if not np.all(np.isfinite(array)):
-        raise ValueError(f"{name} contains NaN or infinite values")
-    return array
-
-
-def _bool_1d(name: str, values: ArrayLike, n: int | None = None) -> np.ndarray:
-    """A 1-D bool array (bools or 0/1 numbers) of length ``n`` when given."""
-    array = np.asarray(values)
-    if array.ndim != 1:
-        raise ValueError(f"{name} must be one-dimensional, got shape {array.shape}")
-    if array.dtype != bool:
-        numeric = np.asarray(array, dtype=np.float64)
-        if not np.all((numeric == 0.0) | (numeric == 1.0)):
-            raise ValueError(f"{name} must be boolean or 0/1")
-        array = numeric == 1.0
-    if n is not None and array.shape[0] != n:
-        raise ValueError(f"{name} has {array.shape[0]} values, expected {n}")
-    return array
 
 
 def _full_scale(full_scale_kg: ArrayLike, n: int) -> np.ndarray:
@@ -98,8 +71,8 @@ def normalized_error(
     Computed as APE_max / 0.01 (same rounding as ``lib.metrics.ape_max``), so ``reliable`` agrees
     bit for bit with ``lib.metrics.reliability_labels``. ``full_scale_kg``: scalar or per window.
     """
-    pred = _float_1d("pred_kg", pred_kg)
-    true = _float_1d("true_kg", true_kg)
+    pred = finite_1d("pred_kg", pred_kg)
+    true = finite_1d("true_kg", true_kg)
     if pred.shape != true.shape:
         raise ValueError(f"shape mismatch: pred_kg {pred.shape} vs true_kg {true.shape}")
     scale = _full_scale(full_scale_kg, pred.shape[0])
@@ -128,7 +101,7 @@ def error_targets(data: SequenceData, normalized_error: ArrayLike) -> SequenceDa
     n = len(data)
     if n == 0:
         raise ValueError("error_targets: data holds no window")
-    values = _float_1d("normalized_error", normalized_error)
+    values = finite_1d("normalized_error", normalized_error)
     if values.shape[0] != n:
         raise ValueError(f"normalized_error has {values.shape[0]} values for {n} windows")
     if np.any(values < 0):
@@ -150,7 +123,7 @@ def select_windows(data: SequenceData, mask: ArrayLike) -> SequenceData:
 
     Samples and logs are shared with ``data``, only the window starts are subset.
     """
-    keep = _bool_1d("mask", mask, len(data))
+    keep = bool_1d("mask", mask, len(data))
     if not keep.any():
         raise ValueError("select_windows: mask keeps no window")
     return replace(
@@ -352,12 +325,7 @@ def train_autoencoder(
     Returns ``history`` (per epoch: train_mse, val_mse, seconds), ``best_epoch`` (1-based),
     ``best_val_mse``, ``stopped_early`` and ``seconds``.
     """
-    if epochs < 1 or batch_size < 1 or patience < 1:
-        raise ValueError("epochs, batch_size and patience must be >= 1")
-    if len(train) == 0 or len(val) == 0:
-        raise ValueError("train and val must both hold at least one window")
-    if max_train_windows is not None and max_train_windows < 1:
-        raise ValueError("max_train_windows must be >= 1 or None")
+    check_fit_args(train, val, epochs, batch_size, patience, max_train_windows)
     device = torch.device(device) if device is not None else choose_device()
     model.to(device)
     torch.manual_seed(seed)
@@ -431,8 +399,8 @@ def best_threshold(
     score when everything or nothing is reliable). Ties: the cut that calls the fewest windows
     reliable wins, the conservative choice that never raises FPR.
     """
-    values = _float_1d("score", score)
-    truth = _bool_1d("reliable_true", reliable_true, values.shape[0])
+    values = finite_1d("score", score)
+    truth = bool_1d("reliable_true", reliable_true, values.shape[0])
     s = values if higher_means_unreliable else -values  # now: reliable iff s < threshold
     order = np.argsort(s, kind="stable")
     s, truth_sorted = s[order], truth[order]
@@ -463,7 +431,7 @@ def classify(
 ) -> np.ndarray:
     """Predicted reliable: ``score < threshold`` (``score > threshold`` for a score where
     higher means more reliable)."""
-    values = _float_1d("score", score)
+    values = finite_1d("score", score)
     if math.isnan(threshold):
         raise ValueError("threshold is NaN")
     return values < threshold if higher_means_unreliable else values > threshold
@@ -484,7 +452,7 @@ def gate_summary(
     error = normalized_error(pred_kg, true_kg, full_scale_kg)
     pred = np.asarray(pred_kg, dtype=np.float64)
     true = np.asarray(true_kg, dtype=np.float64)
-    kept = _bool_1d("keep", keep, error.shape[0])
+    kept = bool_1d("keep", keep, error.shape[0])
     abs_kg = np.abs(true - pred)
     ok = reliable(error)
     n, n_kept = int(error.shape[0]), int(np.count_nonzero(kept))
@@ -497,3 +465,45 @@ def gate_summary(
         "mae_kg_all": float(np.mean(abs_kg)),
         "mae_kg_kept": float(np.mean(abs_kg[kept])) if n_kept else None,
     }
+
+
+# ---------------------------------------------------------------------------------------------
+# labels on windows the estimator has not seen (3.4.1)
+
+
+def out_of_fold_errors(
+    data: SequenceData,
+    fit: Callable[[SequenceData], nn.Module],
+    n_folds: int,
+    seed: int,
+    device: torch.device | str | None = None,
+) -> np.ndarray:
+    """Normalized estimator error on every window of ``data``, each from a model that never saw
+    its log: logs are dealt into ``n_folds`` folds (seeded shuffle); ``fit(train_part)`` trains an
+    estimator on the other folds and it predicts the held-out fold (cross-fitting).
+
+    This gives "previously unseen" labels (thesis 3.4.1) for the classifiers' own training
+    logs too, instead of spending most logs on a label-only hold-out.
+    """
+    if n_folds < 2:
+        raise ValueError(f"n_folds must be >= 2, got {n_folds}")
+    log_ids = data.logs["log_id"].astype(str).tolist()
+    if len(log_ids) < n_folds:
+        raise ValueError(f"{len(log_ids)} log(s) cannot fill {n_folds} folds")
+    order = np.random.default_rng(seed).permutation(len(log_ids))
+    fold_of = {log_ids[i]: k % n_folds for k, i in enumerate(order)}
+    window_log = data.window_logs()["log_id"].astype(str).to_numpy()
+    errors = np.full(len(data), np.nan)
+    for fold in range(n_folds):
+        held = [lid for lid in log_ids if fold_of[lid] == fold]
+        rest = [lid for lid in log_ids if fold_of[lid] != fold]
+        mask = np.isin(window_log, held)
+        if not mask.any():
+            continue
+        model = fit(data.subset_logs(rest))
+        part = select_windows(data, mask)
+        pred_kg = predict_kg(model, part, device=device)
+        errors[mask] = normalized_error(pred_kg, part.window_targets_kg(), part.full_scale_kg())
+    if np.isnan(errors).any():
+        raise ValueError("out_of_fold_errors: some windows got no estimate")
+    return errors

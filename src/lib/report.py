@@ -56,6 +56,7 @@ STAGES: Mapping[str, str] = {
     "report": "08",
 }
 
+SELF_STAGE = "report"  # the stage that renders this page
 NOT_RUN = "not run"  # the stage has no metrics file
 NOT_REPORTED = "not reported"  # the stage ran but its metrics lack this value
 VERDICTS = ("reproduced", "partly reproduced", "not reproduced", "not tested")
@@ -78,7 +79,10 @@ TABLE_SOURCES: Mapping[str, tuple[str, str]] = {
     "Table 3.1": ("feature_importance", "Correlation of each sensor feature with the payload mass"),
     "Table 4.1": ("mechanical", "Mechanical model, L120H test set"),
     "Table 4.2": ("specific", "Deep-learning model trained for the L120H only, L120H test set"),
-    "Table 4.3": ("transfer", "General model fine-tuned on the L120H (all layers), L120H test set"),
+    "Table 4.3": (
+        "transfer",
+        "General model fine-tuned on the L120H (best configuration by validation), L120H test set",
+    ),
     "Table 4.4": ("classifiers", "Reliability classifiers: false-positive rate and accuracy"),
 }
 
@@ -343,6 +347,7 @@ def run_facts(root: Path, generated_at: str | None = None) -> dict[str, Any]:
             wall_s[path.stem] = float(value)
     order = {stage: i for i, stage in enumerate(STAGES)}
     wall_s = dict(sorted(wall_s.items(), key=lambda kv: (order.get(kv[0], len(order)), kv[0])))
+    wall_s.pop(SELF_STAGE, None)  # the report stage's own time is a previous run's
     if generated_at is None:
         generated_at = datetime.now(UTC).replace(microsecond=0).isoformat()
     return {
@@ -466,13 +471,18 @@ def _facts_html(results: StudyResults, facts: Mapping[str, Any], out_dir: Path) 
         ("profile", facts.get("profile", "unknown")),
         ("seeds", seed_text),
         ("git commit", commit),
-        ("total wall time", _seconds(float(total)) if total is not None else "unknown"),
+        (
+            "total wall time (the stages below)",
+            _seconds(float(total)) if total is not None else "unknown",
+        ),
         ("generated", facts.get("generated_at", "not recorded")),
     ]
     facts_rows = "".join(f'<tr><th scope="row">{_e(k)}</th><td>{_e(v)}</td></tr>' for k, v in rows)
     wall_s = facts.get("wall_s") or {}
     stage_rows = []
     for stage in results.stages:
+        if stage == SELF_STAGE:  # this page itself: its own timing is not known yet
+            continue
         report = results.stage_reports.get(stage)
         name = (
             f'<a href="{_href(out_dir, results.reports_dir / report)}">{_e(report)}</a>'

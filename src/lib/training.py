@@ -144,6 +144,23 @@ def _val_mae_kg(model: nn.Module, val: SequenceData, device: torch.device) -> fl
     return float(np.mean(np.abs(pred_kg - val.window_targets_kg())))
 
 
+def check_fit_args(
+    train: SequenceData,
+    val: SequenceData,
+    epochs: int,
+    batch_size: int,
+    patience: int,
+    max_train_windows: int | None,
+) -> None:
+    """Clear errors for the arguments every training loop here shares."""
+    if epochs < 1 or batch_size < 1 or patience < 1:
+        raise ValueError("epochs, batch_size and patience must be >= 1")
+    if len(train) == 0 or len(val) == 0:
+        raise ValueError("train and val must both hold at least one window")
+    if max_train_windows is not None and max_train_windows < 1:
+        raise ValueError("max_train_windows must be >= 1 or None")
+
+
 def train_regressor(
     model: nn.Module,
     train: SequenceData,
@@ -170,12 +187,7 @@ def train_regressor(
     loss. ``epoch_callback(epoch, val_mae_kg)`` runs after each epoch's validation; it may raise
     (e.g. ``optuna.TrialPruned``) to stop the run.
     """
-    if epochs < 1 or batch_size < 1 or patience < 1:
-        raise ValueError("epochs, batch_size and patience must be >= 1")
-    if len(train) == 0 or len(val) == 0:
-        raise ValueError("train and val must both hold at least one window")
-    if max_train_windows is not None and max_train_windows < 1:
-        raise ValueError("max_train_windows must be >= 1 or None")
+    check_fit_args(train, val, epochs, batch_size, patience, max_train_windows)
     device = torch.device(device) if device is not None else choose_device()
     model.to(device)
     torch.manual_seed(seed)
