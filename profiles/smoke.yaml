@@ -1,6 +1,6 @@
 # Smoke profile: every stage end to end in a few minutes (tests and CI use it).
 simulate:
-  hours_per_machine: 0.04
+  hours_per_machine: 0.07 # >= 3 regular logs per machine: a val log each for the general model
   hours_overrides: {L120H: 0.1}
   session_s: [40.0, 60.0]
   n_payloads: 3

@@ -159,3 +159,13 @@ def test_classification_agrees_with_sklearn(pair) -> None:  # noqa: ANN001
         assert result["fpr_pct"] == pytest.approx(100.0 * fp / (tn + fp))
     else:
         assert math.isnan(result["fpr_pct"])
+
+
+def test_json_ready_nulls_only_an_undefined_mape():
+    from lib.metrics import json_ready, regression_metrics
+
+    empties = regression_metrics([0.0, 0.0], [10.0, 20.0], 1000.0)
+    out = json_ready({"fleet": {"A": empties}, "other": [float("nan")], "mape_pct": 3.0})
+    assert out["fleet"]["A"]["mape_pct"] is None and out["mape_pct"] == 3.0
+    assert out["fleet"]["A"]["mae_kg"] == pytest.approx(15.0)
+    assert math.isnan(out["other"][0])  # any other NaN is left for write_metrics to refuse

@@ -17,7 +17,10 @@ unreliable windows that get through. FPR is NaN when there is no unreliable wind
 
 from __future__ import annotations
 
+import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -162,3 +165,26 @@ def classification_metrics(reliable_true: ArrayLike, reliable_pred: ArrayLike) -
         "fn": int(fn),
         "n": int(n),
     }
+
+
+MAY_BE_UNDEFINED = ("mape_pct",)  # MAPE has no value when every true payload is 0 (eq 3.23)
+
+
+def json_ready(value: Any) -> Any:
+    """Copy of a metrics structure with an undefined (NaN) ``mape_pct`` as None (JSON null).
+
+    Only the metrics that can be undefined by definition are converted, so any other NaN still
+    reaches ``lib.stage.write_metrics``, which refuses it.
+    """
+    if isinstance(value, Mapping):
+        return {
+            k: (None if k in MAY_BE_UNDEFINED and _is_nan(v) else json_ready(v))
+            for k, v in value.items()
+        }
+    if isinstance(value, list | tuple):
+        return [json_ready(v) for v in value]
+    return value
+
+
+def _is_nan(value: Any) -> bool:
+    return isinstance(value, float | np.floating) and math.isnan(float(value))
