@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import multiprocessing
+import os
+import time
 from pathlib import Path
 
 import optuna
@@ -199,3 +202,39 @@ def test_make_study_settings_and_validation() -> None:
         make_study("bad", None, seed=0, min_epochs=5, max_epochs=2)
     with pytest.raises(ValueError, match="reduction_factor"):
         make_study("bad", None, seed=0, min_epochs=1, max_epochs=2, reduction_factor=1)
+
+
+def _worker(url: str, n_trials: int, barrier_dir: str) -> None:
+    """One search worker process with a cheap objective (no training); starts its trials only
+    once both workers are up, so the test does not depend on process start-up times."""
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = make_study("shared", url, seed=5, min_epochs=1, max_epochs=3)
+    Path(barrier_dir, f"up-{os.getpid()}").touch()
+    deadline = time.monotonic() + 60
+    while len(list(Path(barrier_dir).glob("up-*"))) < 2 and time.monotonic() < deadline:
+        time.sleep(0.05)
+
+    def objective(trial: optuna.Trial) -> float:
+        config, kwargs = suggest_config(trial, BASE)
+        trial.set_user_attr("pid", os.getpid())
+        time.sleep(0.1)  # let the two workers interleave
+        return kwargs["lr"]
+
+    run_search(study, objective, n_trials, progress=None)
+
+
+def test_two_worker_processes_share_one_sqlite_study(tmp_path: Path) -> None:
+    """Two processes on one storage URL fill one study together (thesis-scale searches)."""
+    url = storage_url(tmp_path / "shared.db")
+    make_study("shared", url, seed=5, min_epochs=1, max_epochs=3)  # create it once
+    ctx = multiprocessing.get_context("spawn")
+    workers = [ctx.Process(target=_worker, args=(url, 8, str(tmp_path))) for _ in range(2)]
+    for w in workers:
+        w.start()
+    for w in workers:
+        w.join(timeout=120)
+        assert w.exitcode == 0
+    study = optuna.load_study(study_name="shared", storage=url)
+    done = [t for t in study.trials if t.state == TrialState.COMPLETE]
+    assert 8 <= len(done) <= 9  # each worker stops at the shared total (one may overshoot)
+    assert len({t.user_attrs["pid"] for t in done}) == 2  # both workers contributed
