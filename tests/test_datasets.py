@@ -522,3 +522,15 @@ def test_smoke_real_decoded_dir() -> None:
     train = data.subset_logs([x for x in data.logs["log_id"] if x not in split["test"]][:2])
     scaled = ds.WindowScaler().fit(train).transform(data)
     assert np.isfinite(scaled.windows(np.arange(0, len(data), 97))).all()
+
+
+def test_concat_sequences_keeps_every_window_and_label(tmp_path: Path) -> None:
+    index = write_decoded(tmp_path, {f"L{k}": make_table(120, seed=k) for k in range(3)})
+    data = ds.build_sequences(index, tmp_path, SEL, length=10)
+    a, b = data.subset_logs(["L0"]), data.subset_logs(["L1", "L2"])
+    both = ds.concat_sequences(a, b)
+    np.testing.assert_array_equal(both.windows(), data.windows())
+    np.testing.assert_array_equal(both.window_targets_kg(), data.window_targets_kg())
+    assert both.window_logs()["log_id"].tolist() == data.window_logs()["log_id"].tolist()
+    with pytest.raises(ValueError, match="must match"):
+        ds.concat_sequences(a, ds.build_sequences(index, tmp_path, SEL, length=12))

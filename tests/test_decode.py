@@ -538,3 +538,14 @@ def test_decode_dataset_writes_index_and_bad_frames_and_clears_stale(tmp_path) -
     assert pd.read_csv(out / dec.BAD_FRAMES_NAME).log_id.tolist() == bad.log_id.tolist()
     assert all((out / p).is_file() for p in written.path)
     assert "true_payload_kg" not in written.columns
+
+
+def test_si_unit_from_the_name_suffix():
+    from lib.decode import FEATURES, si_unit
+
+    assert si_unit("boom_acceleration_rad_s2") == "rad/s2"
+    assert si_unit("boom_velocity_rad_s") == "rad/s"
+    assert si_unit("mechanical_payload_kg") == "kg"
+    assert {si_unit(f) for f in FEATURES} == {"rad", "rad/s", "rad/s2", "m/s2", "Pa"}
+    with pytest.raises(ValueError, match="no unit suffix"):
+        si_unit("speed")

@@ -169,3 +169,21 @@ def test_json_ready_nulls_only_an_undefined_mape():
     assert out["fleet"]["A"]["mape_pct"] is None and out["mape_pct"] == 3.0
     assert out["fleet"]["A"]["mae_kg"] == pytest.approx(15.0)
     assert math.isnan(out["other"][0])  # any other NaN is left for write_metrics to refuse
+
+
+def test_metrics_by_group_equals_metrics_of_each_part():
+    import pandas as pd
+
+    from lib.metrics import metrics_by, regression_metrics
+
+    frame = pd.DataFrame(
+        {
+            "scenario": ["a", "a", "b", "b"],
+            "true": [100.0, 200.0, 0.0, 300.0],
+            "pred": [110.0, 190.0, 50.0, 300.0],
+        }
+    )
+    table = metrics_by(frame, "scenario", "true", "pred", 1000.0)
+    assert table.index.tolist() == ["a", "b"]  # sorted by MAE: a 10 kg, b 25 kg
+    expect = regression_metrics([0.0, 300.0], [50.0, 300.0], 1000.0)
+    assert table.loc["b"].to_dict() == pytest.approx(expect)

@@ -19,6 +19,7 @@ from lib.training import (
     TrainResult,
     choose_device,
     load_checkpoint,
+    load_model,
     predict_kg,
     save_checkpoint,
     seed_everything,
@@ -218,3 +219,17 @@ def test_checkpoint_round_trip(tmp_path, data) -> None:
         save_checkpoint(tmp_path / "bad.pt", model, {"array": np.zeros(2)})
     with pytest.raises(ValueError, match="ReferenceLSTM"):
         load_checkpoint(path, nn.Linear(3, 1))
+
+
+def test_load_model_builds_from_the_saved_extra(tmp_path):
+    from lib.models import ReferenceLSTM
+
+    torch.manual_seed(0)
+    model = ReferenceLSTM(3)
+    path = save_checkpoint(tmp_path / "m.pt", model, {"n_features": 3})
+    built, extra = load_model(path, lambda e: ReferenceLSTM(e["n_features"]))
+    assert extra == {"n_features": 3}
+    for a, b in zip(model.state_dict().values(), built.state_dict().values(), strict=True):
+        assert torch.equal(a, b)
+    with pytest.raises(ValueError, match="holds a ReferenceLSTM"):
+        load_model(path, lambda e: torch.nn.Linear(1, 1))

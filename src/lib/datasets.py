@@ -632,3 +632,20 @@ def subsample_windows(data: SequenceData, fraction: float, seed: int) -> Sequenc
     n = max(1, _round_half_up(fraction * len(data)))
     keep = np.sort(np.random.default_rng(seed).choice(len(data), n, replace=False))
     return replace(data, starts=data.starts[keep])
+
+
+def concat_sequences(first: SequenceData, second: SequenceData) -> SequenceData:
+    """Two data sets of the same features and window length as one (samples appended, logs and
+    window starts renumbered): e.g. two machines' windows for one classifier."""
+    if first.feature_names != second.feature_names or first.length != second.length:
+        raise ValueError("concat_sequences: feature names and window length must match")
+    n_first = first.features.shape[0]
+    return SequenceData(
+        features=np.concatenate([first.features, second.features]),
+        targets_kg=np.concatenate([first.targets_kg, second.targets_kg]),
+        log_pos=np.concatenate([first.log_pos, second.log_pos + len(first.logs)]).astype(np.int32),
+        starts=np.concatenate([first.starts, second.starts + n_first]),
+        length=first.length,
+        feature_names=list(first.feature_names),
+        logs=pd.concat([first.logs, second.logs], ignore_index=True),
+    )

@@ -81,21 +81,27 @@ CAN_EFF_MASK = 0x1FFFFFFF
 MAX_UNPARSEABLE_FRACTION = 0.5  # more malformed than good lines: not a candump log
 G_M_S2 = 9.80665
 
+# name suffix -> SI unit, longest suffix first: the study's naming convention (boom_angle_rad ...)
+SI_SUFFIXES: tuple[tuple[str, str], ...] = (
+    ("_rad_s2", "rad/s2"),
+    ("_rad_s", "rad/s"),
+    ("_rad", "rad"),
+    ("_m_s2", "m/s2"),
+    ("_pa", "Pa"),
+    ("_kg", "kg"),
+)
+
+
+def si_unit(name: str) -> str:
+    """The SI unit a feature name declares by its suffix (``boom_velocity_rad_s`` -> ``rad/s``)."""
+    for suffix, unit in SI_SUFFIXES:
+        if name.endswith(suffix):
+            return unit
+    raise ValueError(f"{name!r} has no unit suffix ({[s for s, _ in SI_SUFFIXES]})")
+
+
 # feature -> SI unit it must end up in (checked against the DBC unit of the mapped signal)
-_FEATURE_SI: dict[str, str] = {
-    f: (
-        "rad/s2"
-        if f.endswith("_rad_s2")
-        else "rad/s"
-        if f.endswith("_rad_s")
-        else "rad"
-        if f.endswith("_rad")
-        else "m/s2"
-        if f.endswith("_m_s2")
-        else "Pa"
-    )
-    for f in FEATURES
-}
+_FEATURE_SI: dict[str, str] = {f: si_unit(f) for f in FEATURES}
 
 _DEG = math.pi / 180.0
 SI_FACTORS: dict[str, tuple[float, str]] = {

@@ -102,3 +102,62 @@ DECODED_PANELS: Sequence[tuple[str, str, float]] = (
     ("positive_pressure_pa", "pos. pressure [bar]", 1e-5),
     ("negative_pressure_pa", "neg. pressure [bar]", 1e-5),
 )
+
+
+# --- estimator errors (stages 04-06) -----------------------------------------------------------
+
+ONE_PCT = 0.01  # the thesis's accuracy target: 1 % of full scale
+
+
+def _one_pct_lines(ax: plt.Axes, full_scale_kg: float, vertical: bool) -> None:
+    line = ax.axvline if vertical else ax.axhline
+    for sign in (-1, 1):
+        line(sign * ONE_PCT * full_scale_kg, color="C3", ls="--", lw=1)
+
+
+def error_histogram(
+    ax: plt.Axes, errors_kg: np.ndarray, full_scale_kg: float, clip_percentile: float = 99.5
+) -> None:
+    """Histogram of estimate - weighbridge (kg), clipped at a percentile, with ±1 % FS lines."""
+    errors_kg = np.asarray(errors_kg, dtype=float)
+    lim = np.nanpercentile(np.abs(errors_kg), clip_percentile)
+    ax.hist(np.clip(errors_kg, -lim, lim), bins=80, color="C0")
+    _one_pct_lines(ax, full_scale_kg, vertical=True)
+    ax.set_xlabel(f"estimate − weighbridge [kg] (clipped at the {clip_percentile:g}th percentile)")
+    ax.set_ylabel("test windows")
+
+
+def error_boxes(
+    ax: plt.Axes,
+    errors_kg: pd.Series,
+    groups: pd.Series,
+    order: Sequence[str],
+    full_scale_kg: float,
+) -> dict:
+    """Error quartiles per group (e.g. scenario; whiskers 1.5 IQR, no fliers), ±1 % FS lines;
+    returns matplotlib's boxplot artists."""
+    boxes = ax.boxplot([errors_kg[groups == g] for g in order], showfliers=False)
+    ax.set_xticks(range(1, len(order) + 1), list(order), rotation=20, fontsize=8)
+    ax.axhline(0, color="k", lw=0.5)
+    _one_pct_lines(ax, full_scale_kg, vertical=False)
+    ax.set_ylabel("error [kg]")
+    return boxes
+
+
+def against_boom_angle(
+    ax: plt.Axes, table: pd.DataFrame, truth_kg: float, full_scale_kg: float
+) -> plt.Axes:
+    """Weighbridge line and ±1 % FS band on ``ax`` (estimates drawn by the caller), and the log's
+    boom angle on a twin axis; returns the twin axis."""
+    ax.axhline(truth_kg, color="k", lw=1, label="weighbridge")
+    band = ONE_PCT * full_scale_kg
+    ax.fill_between(
+        table.t_s, truth_kg - band, truth_kg + band, color="C2", alpha=0.2, label="±1 % FS"
+    )
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("payload [kg]")
+    twin = ax.twinx()
+    twin.plot(table.t_s, np.degrees(table.boom_angle_rad), color="C1", lw=0.8, alpha=0.7)
+    twin.set_ylabel("boom angle [deg]", color="C1")
+    ax.legend(fontsize=7, loc="upper left")
+    return twin

@@ -23,7 +23,14 @@ import pandas as pd
 import torch
 from torch import nn
 
-from lib.training import PREDICT_BATCH_SIZE, TargetScale, _predict_unit, _resolve_device
+from lib.training import (
+    PREDICT_BATCH_SIZE,
+    TargetScale,
+    _predict_unit,
+    batch_indices,
+    inference,
+    resolve_device,
+)
 
 if TYPE_CHECKING:
     from lib.datasets import SequenceData
@@ -82,7 +89,7 @@ def shuffle_importance(
     n = len(test)
     if n < 2:
         raise ValueError("shuffling needs at least two test windows")
-    device = _resolve_device(model, device)
+    device = resolve_device(model, device)
     model.to(device)
     perms = shuffle_permutations(n, n_repeats, seeds)
     names = list(test.feature_names)
@@ -92,24 +99,18 @@ def shuffle_importance(
 
     base_err_sum = 0.0
     err_sum = np.zeros((len(perms), n_features))  # sum of |error| kg, per permutation x feature
-    was_training = model.training
-    model.eval()
-    try:
-        with torch.no_grad():
-            for start in range(0, n, batch_size):
-                idx = np.arange(start, min(start + batch_size, n), dtype=np.int64)
-                fs_kg, y_kg = full_scale_kg[idx], truth_kg[idx]
-                x = np.array(test.windows(idx), dtype=np.float32)  # own copy, edited below
-                base_err_sum += _abs_err_sum_kg(model, x, fs_kg, y_kg, device)
-                for p, perm in enumerate(perms):
-                    donor = test.windows(perm[idx])
-                    for j in range(n_features):
-                        original = x[:, :, j].copy()
-                        x[:, :, j] = donor[:, :, j]
-                        err_sum[p, j] += _abs_err_sum_kg(model, x, fs_kg, y_kg, device)
-                        x[:, :, j] = original
-    finally:
-        model.train(was_training)
+    with inference(model):
+        for idx in batch_indices(n, batch_size):
+            fs_kg, y_kg = full_scale_kg[idx], truth_kg[idx]
+            x = np.array(test.windows(idx), dtype=np.float32)  # own copy, edited below
+            base_err_sum += _abs_err_sum_kg(model, x, fs_kg, y_kg, device)
+            for p, perm in enumerate(perms):
+                donor = test.windows(perm[idx])
+                for j in range(n_features):
+                    original = x[:, :, j].copy()
+                    x[:, :, j] = donor[:, :, j]
+                    err_sum[p, j] += _abs_err_sum_kg(model, x, fs_kg, y_kg, device)
+                    x[:, :, j] = original
 
     baseline = base_err_sum / n
     mae = err_sum / n  # (n_perms, n_features)

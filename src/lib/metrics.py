@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import pandas as pd
 from numpy.typing import ArrayLike
 
 RER_THRESHOLD = 0.01  # 1 % of full scale (eq 3.26)
@@ -188,3 +189,14 @@ def json_ready(value: Any) -> Any:
 
 def _is_nan(value: Any) -> bool:
     return isinstance(value, float | np.floating) and math.isnan(float(value))
+
+
+def metrics_by(
+    frame: pd.DataFrame, group: str, true_col: str, pred_col: str, full_scale_kg: float
+) -> pd.DataFrame:
+    """``regression_metrics`` per value of ``group`` (e.g. scenario), sorted by MAE."""
+    rows = {
+        key: regression_metrics(part[true_col], part[pred_col], full_scale_kg)
+        for key, part in frame.groupby(group, sort=True)
+    }
+    return pd.DataFrame(rows).T.sort_values("mae_kg")

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import copy
 import math
-import time
 from collections.abc import Callable
 from dataclasses import replace
 from typing import TYPE_CHECKING, Any
@@ -34,7 +33,18 @@ from numpy.typing import ArrayLike
 from torch import nn
 
 from lib.metrics import RER_THRESHOLD, bool_1d, finite_1d
-from lib.training import PREDICT_BATCH_SIZE, check_fit_args, choose_device, predict_kg
+from lib.training import (
+    PREDICT_BATCH_SIZE,
+    EpochStats,
+    as_batch,
+    batch_indices,
+    check_fit_args,
+    choose_device,
+    fit_epochs,
+    inference,
+    predict_kg,
+    resolve_device,
+)
 
 if TYPE_CHECKING:
     from lib.datasets import SequenceData
@@ -263,13 +273,6 @@ class DenseAutoencoder(nn.Module):
         return self.decoder(self.encoder(x.reshape(x.shape[0], -1))).reshape(x.shape)
 
 
-def _device_of(model: nn.Module, device: torch.device | str | None) -> torch.device:
-    if device is not None:
-        return torch.device(device)
-    first = next(model.parameters(), None)
-    return first.device if first is not None else choose_device()
-
-
 def reconstruction_error(
     model: nn.Module,
     data: SequenceData,
@@ -285,21 +288,13 @@ def reconstruction_error(
     n = len(data)
     if n == 0:
         raise ValueError("reconstruction_error: data holds no window")
-    device = _device_of(model, device)
+    device = resolve_device(model, device)
     model.to(device)
     out = np.empty(n, dtype=np.float64)
-    was_training = model.training
-    model.eval()
-    try:
-        with torch.no_grad():
-            for start in range(0, n, batch_size):
-                idx = np.arange(start, min(start + batch_size, n), dtype=np.int64)
-                x = torch.from_numpy(np.ascontiguousarray(data.windows(idx), dtype=np.float32))
-                x = x.to(device)
-                mse = ((model(x) - x) ** 2).mean(dim=(1, 2))
-                out[idx] = mse.double().cpu().numpy()
-    finally:
-        model.train(was_training)
+    with inference(model):
+        for idx in batch_indices(n, batch_size):
+            x = as_batch(data.windows(idx), device)
+            out[idx] = ((model(x) - x) ** 2).mean(dim=(1, 2)).double().cpu().numpy()
     return out
 
 
@@ -328,60 +323,48 @@ def train_autoencoder(
     check_fit_args(train, val, epochs, batch_size, patience, max_train_windows)
     device = torch.device(device) if device is not None else choose_device()
     model.to(device)
-    torch.manual_seed(seed)
-    rng = np.random.default_rng(seed)
     optimizer = torch.optim.Adam(model.parameters(), lr=lr)
-    n_train = len(train)
-    n_per_epoch = n_train if max_train_windows is None else min(n_train, max_train_windows)
+
+    def step(idx: np.ndarray) -> torch.Tensor:
+        x = as_batch(train.windows(idx), device)
+        loss = nn.functional.mse_loss(model(x), x)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        return loss.detach().double() * idx.size  # summed per-window MSE of the batch
+
     history: list[dict[str, float]] = []
-    best_val, best_epoch, since_best = math.inf, 0, 0
-    best_state: dict[str, torch.Tensor] | None = None
-    stopped_early = False
-    t_run = time.perf_counter()
-    for epoch in range(1, epochs + 1):
-        t_epoch = time.perf_counter()
-        model.train()
-        order = rng.permutation(n_train)[:n_per_epoch]
-        sq_sum = torch.zeros((), dtype=torch.float64, device=device)
-        for start in range(0, n_per_epoch, batch_size):
-            idx = np.sort(order[start : start + batch_size])
-            x = torch.from_numpy(np.ascontiguousarray(train.windows(idx), dtype=np.float32))
-            x = x.to(device)
-            loss = nn.functional.mse_loss(model(x), x)
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            sq_sum += loss.detach().double() * idx.size
-        train_mse = float(sq_sum.item()) / n_per_epoch
-        if not math.isfinite(train_mse):
-            raise RuntimeError(f"training diverged at epoch {epoch}: train MSE {train_mse}")
-        val_mse = float(np.mean(reconstruction_error(model, val, device=device)))
-        seconds = time.perf_counter() - t_epoch
-        improved = val_mse < best_val
-        if improved:
-            best_val, best_epoch, since_best = val_mse, epoch, 0
-            best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
-        else:
-            since_best += 1
+
+    def on_epoch(e: EpochStats) -> None:
         history.append(
-            {"epoch": epoch, "train_mse": train_mse, "val_mse": val_mse, "seconds": seconds}
+            {"epoch": e.epoch, "train_mse": e.train, "val_mse": e.val, "seconds": e.seconds}
         )
         if progress is not None:
             progress(
-                f"epoch {epoch:3d}/{epochs}  train MSE {train_mse:.5f}  val MSE {val_mse:.5f}  "
-                f"{seconds:6.1f} s{'  *' if improved else ''}"
+                f"epoch {e.epoch:3d}/{epochs}  train MSE {e.train:.5f}  val MSE {e.val:.5f}  "
+                f"{e.seconds:6.1f} s{'  *' if e.improved else ''}"
             )
-        if since_best >= patience:
-            stopped_early = epoch < epochs
-            break
-    if best_state is not None:
-        model.load_state_dict(best_state)
+
+    fit = fit_epochs(
+        model,
+        len(train),
+        epochs=epochs,
+        batch_size=batch_size,
+        patience=patience,
+        seed=seed,
+        max_train_windows=max_train_windows,
+        device=device,
+        step=step,
+        validate=lambda: float(np.mean(reconstruction_error(model, val, device=device))),
+        metric="MSE",
+        on_epoch=on_epoch,
+    )
     return {
         "history": history,
-        "best_epoch": best_epoch,
-        "best_val_mse": best_val,
-        "stopped_early": stopped_early,
-        "seconds": time.perf_counter() - t_run,
+        "best_epoch": fit.best_epoch,
+        "best_val_mse": fit.best_val,
+        "stopped_early": fit.stopped_early,
+        "seconds": fit.seconds,
     }
 
 

@@ -19,7 +19,8 @@ import math
 import os
 import random
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -93,18 +94,41 @@ class TrainResult:
     stopped_early: bool = False
 
 
-def _resolve_device(model: nn.Module, device: torch.device | str | None) -> torch.device:
+def resolve_device(model: nn.Module, device: torch.device | str | None) -> torch.device:
+    """``device`` if given, else where the model's parameters are (CUDA/CPU for none)."""
     if device is not None:
         return torch.device(device)
     first = next(model.parameters(), None)
     return first.device if first is not None else choose_device()
 
 
+def as_batch(windows: np.ndarray, device: torch.device) -> torch.Tensor:
+    """A (k, length, features) float32 tensor of materialized windows on ``device``."""
+    return torch.from_numpy(np.ascontiguousarray(windows, dtype=np.float32)).to(device)
+
+
 def _predict_unit(
     model: nn.Module, windows: np.ndarray, device: torch.device
 ) -> torch.Tensor:  # (k,) on device
-    x = torch.from_numpy(np.ascontiguousarray(windows, dtype=np.float32)).to(device)
-    return model(x)
+    return model(as_batch(windows, device))
+
+
+@contextmanager
+def inference(model: nn.Module) -> Iterator[None]:
+    """Eval mode and no gradients for the block; the model's training mode is restored after."""
+    was_training = model.training
+    model.eval()
+    try:
+        with torch.no_grad():
+            yield
+    finally:
+        model.train(was_training)
+
+
+def batch_indices(n: int, batch_size: int) -> Iterator[np.ndarray]:
+    """Consecutive int64 window indices 0..n-1 in batches of at most ``batch_size``."""
+    for start in range(0, n, batch_size):
+        yield np.arange(start, min(start + batch_size, n), dtype=np.int64)
 
 
 def predict_kg(
@@ -121,21 +145,14 @@ def predict_kg(
     ``features_override(idx)`` may return the (k, length, n_features) windows to use for the
     window indices ``idx`` in place of ``data.windows(idx)`` (e.g. with a feature shuffled).
     """
-    device = _resolve_device(model, device)
+    device = resolve_device(model, device)
     model.to(device)
-    n = len(data)
     scale = TargetScale.of(data)
-    out = np.empty(n, dtype=np.float64)
+    out = np.empty(len(data), dtype=np.float64)
     get = features_override if features_override is not None else data.windows
-    was_training = model.training
-    model.eval()
-    try:
-        with torch.no_grad():
-            for start in range(0, n, batch_size):
-                idx = np.arange(start, min(start + batch_size, n), dtype=np.int64)
-                out[idx] = _predict_unit(model, get(idx), device).double().cpu().numpy()
-    finally:
-        model.train(was_training)
+    with inference(model):
+        for idx in batch_indices(len(data), batch_size):
+            out[idx] = _predict_unit(model, get(idx), device).double().cpu().numpy()
     return scale.to_kg(out)
 
 
@@ -190,91 +207,164 @@ def train_regressor(
     check_fit_args(train, val, epochs, batch_size, patience, max_train_windows)
     device = torch.device(device) if device is not None else choose_device()
     model.to(device)
-    torch.manual_seed(seed)
-    rng = np.random.default_rng(seed)
     optimizer = torch.optim.Adam(model.parameters(), lr=lr, weight_decay=weight_decay)
     loss_fn = nn.L1Loss()
     regularized = callable(getattr(model, "regularization_loss", None))
-
     targets_kg = np.asarray(train.window_targets_kg(), dtype=np.float64)
     full_scale_kg = np.asarray(train.full_scale_kg(), dtype=np.float64)
     targets_unit = (targets_kg / full_scale_kg).astype(np.float32)
-    n_train = len(train)
-    n_per_epoch = n_train if max_train_windows is None else min(n_train, max_train_windows)
+
+    def step(idx: np.ndarray) -> torch.Tensor:
+        x = as_batch(train.windows(idx), device)
+        y = torch.from_numpy(targets_unit[idx]).to(device)
+        fs = torch.from_numpy(full_scale_kg[idx]).to(device)
+        pred = model(x)
+        loss = loss_fn(pred, y)
+        if regularized:
+            loss = loss + model.regularization_loss()
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        return ((pred.detach() - y).abs().double() * fs).sum()  # |error| kg of the batch
 
     result = TrainResult()
-    best_state: dict[str, torch.Tensor] | None = None
-    epochs_since_best = 0
-    t_run = time.perf_counter()
-    train_seconds_total = 0.0
-    windows_total = 0
-    for epoch in range(1, epochs + 1):
-        t_epoch = time.perf_counter()
-        model.train()
-        order = rng.permutation(n_train)[:n_per_epoch]
-        abs_err_kg_sum = torch.zeros((), dtype=torch.float64, device=device)
-        for start in range(0, n_per_epoch, batch_size):
-            # Sorted within the batch: same batch content, more local reads when materializing.
-            idx = np.sort(order[start : start + batch_size])
-            x = torch.from_numpy(np.ascontiguousarray(train.windows(idx), dtype=np.float32))
-            y = torch.from_numpy(targets_unit[idx])
-            fs = torch.from_numpy(full_scale_kg[idx])
-            x, y, fs = x.to(device), y.to(device), fs.to(device)
-            pred = model(x)
-            loss = loss_fn(pred, y)
-            if regularized:
-                loss = loss + model.regularization_loss()
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            abs_err_kg_sum += ((pred.detach() - y).abs().double() * fs).sum()
-        train_mae_kg = float(abs_err_kg_sum.item()) / n_per_epoch  # syncs the device
-        train_seconds = time.perf_counter() - t_epoch
-        if not math.isfinite(train_mae_kg):
-            raise RuntimeError(f"training diverged at epoch {epoch}: train MAE {train_mae_kg}")
-        val_mae_kg = _val_mae_kg(model, val, device)
-        epoch_seconds = time.perf_counter() - t_epoch
-        train_seconds_total += train_seconds
-        windows_total += n_per_epoch
-        seq_per_s = n_per_epoch / train_seconds if train_seconds > 0 else math.inf
-        improved = val_mae_kg < result.best_val_mae_kg
-        if improved:
-            result.best_val_mae_kg = val_mae_kg
-            result.best_epoch = epoch
-            best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
-            epochs_since_best = 0
-        else:
-            epochs_since_best += 1
+
+    def on_epoch(e: EpochStats) -> None:
+        seq_per_s = e.n_windows / e.train_seconds if e.train_seconds > 0 else math.inf
         result.history.append(
             {
-                "epoch": epoch,
-                "train_mae_kg": train_mae_kg,
-                "val_mae_kg": val_mae_kg,
-                "seconds": epoch_seconds,
+                "epoch": e.epoch,
+                "train_mae_kg": e.train,
+                "val_mae_kg": e.val,
+                "seconds": e.seconds,
                 "sequences_per_s": seq_per_s,
             }
         )
         if progress is not None:
             progress(
-                f"epoch {epoch:3d}/{epochs}  train MAE {train_mae_kg:9.1f} kg  "
-                f"val MAE {val_mae_kg:9.1f} kg  {epoch_seconds:7.1f} s  "
-                f"{seq_per_s:8.0f} seq/s{'  *' if improved else ''}"
+                f"epoch {e.epoch:3d}/{epochs}  train MAE {e.train:9.1f} kg  "
+                f"val MAE {e.val:9.1f} kg  {e.seconds:7.1f} s  "
+                f"{seq_per_s:8.0f} seq/s{'  *' if e.improved else ''}"
             )
         if epoch_callback is not None:
-            epoch_callback(epoch, val_mae_kg)
-        if epochs_since_best >= patience:
-            result.stopped_early = epoch < epochs
-            break
-    if best_state is not None:
-        model.load_state_dict(best_state)
-    result.seconds = time.perf_counter() - t_run
-    result.sequences_per_s = windows_total / train_seconds_total if train_seconds_total else 0.0
+            epoch_callback(e.epoch, e.val)
+
+    fit = fit_epochs(
+        model,
+        len(train),
+        epochs=epochs,
+        batch_size=batch_size,
+        patience=patience,
+        seed=seed,
+        max_train_windows=max_train_windows,
+        device=device,
+        step=step,
+        validate=lambda: _val_mae_kg(model, val, device),
+        metric="MAE",
+        on_epoch=on_epoch,
+    )
+    result.best_epoch, result.best_val_mae_kg = fit.best_epoch, fit.best_val
+    result.stopped_early, result.seconds = fit.stopped_early, fit.seconds
+    result.sequences_per_s = fit.windows / fit.train_seconds if fit.train_seconds else 0.0
     if progress is not None:
         progress(
             f"best epoch {result.best_epoch}: val MAE {result.best_val_mae_kg:.1f} kg "
             f"({result.seconds:.1f} s, {result.sequences_per_s:.0f} seq/s)"
         )
     return result
+
+
+@dataclass(frozen=True)
+class EpochStats:
+    """One epoch of ``fit_epochs``: mean train metric per window, validation score, timings."""
+
+    epoch: int
+    train: float
+    val: float
+    seconds: float  # whole epoch, validation included
+    train_seconds: float  # the training passes only
+    n_windows: int
+    improved: bool
+
+
+@dataclass(frozen=True)
+class FitSummary:
+    """Outcome of ``fit_epochs`` (the best epoch's weights are in the model)."""
+
+    best_epoch: int
+    best_val: float
+    stopped_early: bool
+    seconds: float
+    train_seconds: float
+    windows: int
+
+
+def fit_epochs(
+    model: nn.Module,
+    n_train: int,
+    *,
+    epochs: int,
+    batch_size: int,
+    patience: int,
+    seed: int,
+    max_train_windows: int | None,
+    device: torch.device,
+    step: Callable[[np.ndarray], torch.Tensor],
+    validate: Callable[[], float],
+    metric: str,
+    on_epoch: Callable[[EpochStats], None] | None = None,
+) -> FitSummary:
+    """The epoch loop every trainer here shares: a seeded permutation per epoch (its first
+    ``max_train_windows`` windows, batches sorted), ``step(idx)`` trains on one batch and returns
+    its summed train metric, ``validate()`` scores the epoch (lower is better), early stopping
+    after ``patience`` epochs without improvement, best weights restored. ``on_epoch`` may raise
+    (e.g. to prune a trial). ``seed`` also seeds torch's global generator (dropout)."""
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    n_per_epoch = n_train if max_train_windows is None else min(n_train, max_train_windows)
+    best_epoch, best_val, since_best, stopped_early = 0, math.inf, 0, False
+    best_state: dict[str, torch.Tensor] | None = None
+    train_seconds_total, windows_total = 0.0, 0
+    t_run = time.perf_counter()
+    for epoch in range(1, epochs + 1):
+        t_epoch = time.perf_counter()
+        model.train()
+        order = rng.permutation(n_train)[:n_per_epoch]
+        total = torch.zeros((), dtype=torch.float64, device=device)
+        for start in range(0, n_per_epoch, batch_size):
+            # Sorted within the batch: same batch content, more local reads when materializing.
+            total += step(np.sort(order[start : start + batch_size]))
+        train_value = float(total.item()) / n_per_epoch  # syncs the device
+        train_seconds = time.perf_counter() - t_epoch
+        if not math.isfinite(train_value):
+            raise RuntimeError(f"training diverged at epoch {epoch}: train {metric} {train_value}")
+        val = validate()
+        train_seconds_total += train_seconds
+        windows_total += n_per_epoch
+        improved = val < best_val
+        if improved:
+            best_epoch, best_val, since_best = epoch, val, 0
+            best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+        else:
+            since_best += 1
+        if on_epoch is not None:
+            seconds = time.perf_counter() - t_epoch
+            on_epoch(
+                EpochStats(epoch, train_value, val, seconds, train_seconds, n_per_epoch, improved)
+            )
+        if since_best >= patience:
+            stopped_early = epoch < epochs
+            break
+    if best_state is not None:
+        model.load_state_dict(best_state)
+    return FitSummary(
+        best_epoch,
+        best_val,
+        stopped_early,
+        time.perf_counter() - t_run,
+        train_seconds_total,
+        windows_total,
+    )
 
 
 def save_checkpoint(path: str | Path, model: nn.Module, extra: dict[str, Any]) -> Path:
@@ -294,12 +384,30 @@ def save_checkpoint(path: str | Path, model: nn.Module, extra: dict[str, Any]) -
     return path
 
 
-def load_checkpoint(path: str | Path, model: nn.Module) -> dict[str, Any]:
-    """Load weights saved by ``save_checkpoint`` into ``model`` (weights_only); return extra."""
+def _read_checkpoint(path: str | Path) -> dict[str, Any]:
     payload = torch.load(Path(path), map_location="cpu", weights_only=True)
     if payload.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"{path}: unknown checkpoint format {payload.get('format')!r}")
+    return payload
+
+
+def _load_into(path: str | Path, payload: dict[str, Any], model: nn.Module) -> dict[str, Any]:
     if payload["model_class"] != type(model).__name__:
         raise ValueError(f"{path} holds a {payload['model_class']}, not a {type(model).__name__}")
     model.load_state_dict(payload["state_dict"])
     return json.loads(payload["extra_json"])
+
+
+def load_checkpoint(path: str | Path, model: nn.Module) -> dict[str, Any]:
+    """Load weights saved by ``save_checkpoint`` into ``model`` (weights_only); return extra."""
+    return _load_into(path, _read_checkpoint(path), model)
+
+
+def load_model(
+    path: str | Path, build: Callable[[dict[str, Any]], nn.Module]
+) -> tuple[nn.Module, dict[str, Any]]:
+    """One read of a checkpoint: ``build(extra)`` makes the model its extra describes (config,
+    widths, head), the weights are loaded into it; returns (model, extra)."""
+    payload = _read_checkpoint(path)
+    model = build(json.loads(payload["extra_json"]))
+    return model, _load_into(path, payload, model)
