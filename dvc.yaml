@@ -99,6 +99,7 @@ stages:
       - data/decoded
     params:
       - seed
+      - threads
       - features
       - windows
       - feature_importance
@@ -163,6 +164,7 @@ stages:
       - ${mechanical.estimates_dir}
     params:
       - seed
+      - threads
       - features
       - windows
       - mechanical.estimates_dir
@@ -198,6 +200,7 @@ stages:
       - ${specific.model_dir}/config.json
     params:
       - seed
+      - threads
       - features
       - windows
       - mechanical.estimates_dir
@@ -243,6 +246,7 @@ stages:
       - ${transfer.transfer_dir}
     params:
       - seed
+      - threads
       - features
       - windows
       - mechanical.estimates_dir

@@ -2,6 +2,7 @@
 # Other profiles (profiles/*.yaml) overlay this file; see README "Parameter profiles".
 profile: default
 seed: 20240611
+threads: 2 # torch CPU threads of the model stages (the 2-core reference machine)
 
 windows: # the 20-step windows every model stage uses (thesis 3.5.2)
   length: 20

@@ -30,6 +30,7 @@ from urllib.parse import quote, unquote, urlsplit
 import numpy as np
 import pandas as pd
 
+from lib import paths
 from lib.stage import load_params
 from lib.thesis import (
     THESIS_FEATURE_NAMES,
@@ -199,11 +200,11 @@ def collect(root: Path) -> StudyResults:
     Stages that have not run are simply absent from ``metrics``; findings no stage judged are
     ``not tested``; conflicting judgements are kept (see the module docstring).
     """
-    reports = Path(root) / "reports"
+    reports = paths.reports_dir(Path(root))
     results = StudyResults(reports_dir=reports, stages=_stage_names(reports))
     judged: dict[str, list[Judgement]] = {}
     for stage in results.stages:
-        metrics_file = reports / "metrics" / f"{stage}.json"
+        metrics_file = paths.metrics_file(stage, root)
         if metrics_file.is_file():
             metrics = _read_json(metrics_file)
             if not isinstance(metrics, dict):
@@ -211,12 +212,12 @@ def collect(root: Path) -> StudyResults:
             results.metrics[stage] = metrics
             for finding_id, judgement in _judgements(stage, metrics):
                 judged.setdefault(finding_id, []).append(judgement)
-        timing_file = reports / "timing" / f"{stage}.json"
+        timing_file = paths.timing_file(stage, root)
         if timing_file.is_file():
             wall_s = _read_json(timing_file).get("wall_s")
             if isinstance(wall_s, int | float):
                 results.timing[stage] = float(wall_s)
-        figure_dir = reports / "figures" / stage
+        figure_dir = paths.figures_dir(stage, root)
         if figure_dir.is_dir():
             results.figures[stage] = sorted(
                 p.relative_to(reports).as_posix()
@@ -341,7 +342,7 @@ def run_facts(root: Path, generated_at: str | None = None) -> dict[str, Any]:
     commit = _git(root, "rev-parse", "HEAD")
     status = _git(root, "status", "--porcelain", "--untracked-files=no") if commit else None
     wall_s: dict[str, float] = {}
-    for path in sorted((root / "reports" / "timing").glob("*.json")):
+    for path in sorted((root / paths.TIMING).glob("*.json")):
         value = _read_json(path).get("wall_s")
         if isinstance(value, int | float):
             wall_s[path.stem] = float(value)

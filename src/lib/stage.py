@@ -23,6 +23,8 @@ from typing import Any
 
 import yaml
 
+from lib import paths
+
 KERNEL_NAME = "python3"
 _ANSI = re.compile(r"\x1b\[[0-9;]*m")
 _OFFLINE_MARKER = "<!-- rendered offline by lib.stage: no external scripts -->"
@@ -125,28 +127,28 @@ def notebook_parameters(stage: str, root: Path | None = None) -> dict[str, Any]:
 def executed_path(stage: str, root: Path | None = None) -> Path:
     """Where the executed notebook of ``stage`` goes."""
     root = root or project_root()
-    return root / "reports" / "executed" / notebook_path(stage, root).name
+    return paths.executed_dir(root) / notebook_path(stage, root).name
 
 
 def html_path(stage: str, root: Path | None = None) -> Path:
     """Where the HTML report of ``stage`` goes."""
     root = root or project_root()
-    return root / "reports" / notebook_path(stage, root).with_suffix(".html").name
+    return paths.reports_dir(root) / notebook_path(stage, root).with_suffix(".html").name
 
 
 def metrics_path(stage: str, root: Path | None = None) -> Path:
     """``reports/metrics/<stage>.json``."""
-    return (root or project_root()) / "reports" / "metrics" / f"{stage}.json"
+    return paths.metrics_file(stage, root or project_root())
 
 
 def timing_path(stage: str, root: Path | None = None) -> Path:
     """``reports/timing/<stage>.json``: wall time of the last run (not a metric: it varies)."""
-    return (root or project_root()) / "reports" / "timing" / f"{stage}.json"
+    return paths.timing_file(stage, root or project_root())
 
 
 def figure_dir(stage: str, root: Path | None = None) -> Path:
     """``reports/figures/<stage>/``, created on demand."""
-    path = (root or project_root()) / "reports" / "figures" / stage
+    path = paths.figures_dir(stage, root or project_root())
     path.mkdir(parents=True, exist_ok=True)
     return path
 
