@@ -6,15 +6,20 @@ stages:
     cmd: python -m lib.stage simulate
     deps:
       - notebooks/00_simulate.ipynb
-      - src/lib/stage.py
-      - src/lib/fleet.py
-      - src/lib/scenarios.py
-      - src/lib/simulation.py
-      - src/lib/sensors.py
-      - src/lib/can.py
-      - src/lib/sessions.py
-      - src/lib/physics_checks.py
+      - src/lib/__init__.py
+      - src/lib/bus.py
       - src/lib/figures.py
+      - src/lib/paths.py
+      - src/lib/sim/__init__.py
+      - src/lib/sim/checks.py
+      - src/lib/sim/dynamics.py
+      - src/lib/sim/encoding.py
+      - src/lib/sim/fleet.py
+      - src/lib/sim/scenarios.py
+      - src/lib/sim/sensors.py
+      - src/lib/sim/sessions.py
+      - src/lib/stage.py
+      - src/lib/thesis.py
     params:
       - seed
       - simulate
@@ -37,10 +42,12 @@ stages:
     cmd: python -m lib.stage decode
     deps:
       - notebooks/01_decode.ipynb
-      - src/lib/stage.py
-      - src/lib/can.py
+      - src/lib/__init__.py
+      - src/lib/bus.py
       - src/lib/decode.py
       - src/lib/figures.py
+      - src/lib/paths.py
+      - src/lib/stage.py
       - ${decode.raw_dir}
     params:
       - decode
@@ -62,10 +69,14 @@ stages:
     cmd: python -m lib.stage autocorrelation
     deps:
       - notebooks/02_autocorrelation.ipynb
-      - src/lib/stage.py
+      - src/lib/__init__.py
       - src/lib/autocorrelation.py
+      - src/lib/bus.py
       - src/lib/datasets.py
+      - src/lib/decode.py
       - src/lib/figures.py
+      - src/lib/paths.py
+      - src/lib/stage.py
       - src/lib/thesis.py
       - data/decoded
     params:
@@ -89,13 +100,18 @@ stages:
     cmd: python -m lib.stage feature_importance
     deps:
       - notebooks/03_feature_importance.ipynb
-      - src/lib/stage.py
+      - src/lib/__init__.py
+      - src/lib/bus.py
       - src/lib/datasets.py
-      - src/lib/models.py
-      - src/lib/training.py
-      - src/lib/importance.py
+      - src/lib/decode.py
       - src/lib/figures.py
+      - src/lib/importance.py
+      - src/lib/models.py
+      - src/lib/paths.py
+      - src/lib/stage.py
       - src/lib/thesis.py
+      - src/lib/training.py
+      - src/lib/verdicts.py
       - data/decoded
     params:
       - seed
@@ -120,11 +136,15 @@ stages:
     cmd: python -m lib.stage mechanical
     deps:
       - notebooks/04_mechanical.ipynb
-      - src/lib/stage.py
+      - src/lib/__init__.py
+      - src/lib/bus.py
       - src/lib/datasets.py
+      - src/lib/decode.py
+      - src/lib/figures.py
       - src/lib/mechanics.py
       - src/lib/metrics.py
-      - src/lib/figures.py
+      - src/lib/paths.py
+      - src/lib/stage.py
       - src/lib/thesis.py
       - data/decoded
     params:
@@ -151,15 +171,19 @@ stages:
     cmd: python -m lib.stage specific
     deps:
       - notebooks/05_specific.ipynb
-      - src/lib/stage.py
+      - src/lib/__init__.py
+      - src/lib/bus.py
       - src/lib/datasets.py
-      - src/lib/mechanics.py
-      - src/lib/models.py
-      - src/lib/search.py
-      - src/lib/training.py
-      - src/lib/metrics.py
+      - src/lib/decode.py
       - src/lib/figures.py
+      - src/lib/mechanics.py
+      - src/lib/metrics.py
+      - src/lib/models.py
+      - src/lib/paths.py
+      - src/lib/search.py
+      - src/lib/stage.py
       - src/lib/thesis.py
+      - src/lib/training.py
       - data/decoded
       - ${mechanical.estimates_dir}
     params:
@@ -187,14 +211,18 @@ stages:
     cmd: python -m lib.stage transfer
     deps:
       - notebooks/06_transfer.ipynb
-      - src/lib/stage.py
+      - src/lib/__init__.py
+      - src/lib/bus.py
       - src/lib/datasets.py
-      - src/lib/mechanics.py
-      - src/lib/models.py
-      - src/lib/training.py
-      - src/lib/metrics.py
+      - src/lib/decode.py
       - src/lib/figures.py
+      - src/lib/mechanics.py
+      - src/lib/metrics.py
+      - src/lib/models.py
+      - src/lib/paths.py
+      - src/lib/stage.py
       - src/lib/thesis.py
+      - src/lib/training.py
       - data/decoded
       - ${mechanical.estimates_dir}
       - ${specific.model_dir}/config.json
@@ -232,15 +260,19 @@ stages:
     cmd: python -m lib.stage classifiers
     deps:
       - notebooks/07_classifiers.ipynb
-      - src/lib/stage.py
+      - src/lib/__init__.py
+      - src/lib/bus.py
       - src/lib/datasets.py
-      - src/lib/mechanics.py
-      - src/lib/models.py
-      - src/lib/training.py
-      - src/lib/reliability.py
-      - src/lib/metrics.py
+      - src/lib/decode.py
       - src/lib/figures.py
+      - src/lib/mechanics.py
+      - src/lib/metrics.py
+      - src/lib/models.py
+      - src/lib/paths.py
+      - src/lib/reliability.py
+      - src/lib/stage.py
       - src/lib/thesis.py
+      - src/lib/training.py
       - data/decoded
       - ${mechanical.estimates_dir}
       - ${transfer.transfer_dir}
@@ -271,8 +303,10 @@ stages:
     cmd: python -m lib.stage report
     deps:
       - notebooks/08_report.ipynb
-      - src/lib/stage.py
+      - src/lib/__init__.py
+      - src/lib/paths.py
       - src/lib/report.py
+      - src/lib/stage.py
       - src/lib/thesis.py
       - reports/metrics/simulate.json
       - reports/metrics/decode.json

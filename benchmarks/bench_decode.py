@@ -28,7 +28,9 @@ def main() -> dict:
     sys.path.insert(0, str(ROOT / "src"))
     import cantools
 
-    from lib import can, decode, sessions
+    from lib import bus, decode
+    from lib.sim import sessions
+    from lib.stage import load_params
 
     with tempfile.TemporaryDirectory() as tmp:
         raw = Path(tmp) / "raw"
@@ -45,14 +47,14 @@ def main() -> dict:
         sessions.generate(config, 1, raw, Path(tmp) / "truth", progress=None)
         logs = sorted((raw / "logs").glob("*.log"))
         db = cantools.database.load_file(str(raw / "fleet.dbc"))
-        specs = decode.mapping_from_params(decode.default_mapping())
+        specs = decode.mapping_from_params(load_params(ROOT)["decode"]["signals"])
 
         started = time.perf_counter()
-        fast = [decode.read_frames(p)[0] for p in logs]
+        fast = [bus.read_frames(p)[0] for p in logs]
         fast_read_s = time.perf_counter() - started
         started = time.perf_counter()
         for p in logs:
-            decode.read_frames_reference(p)
+            bus.read_frames_reference(p)
         reference_read_s = time.perf_counter() - started
         n_frames = sum(len(f.can_id) for f in fast)
 
@@ -62,7 +64,7 @@ def main() -> dict:
         fast_decode_s = time.perf_counter() - started
         first = fast[0]
         count = min(REFERENCE_DECODE_FRAMES, len(first.can_id))
-        sliced = can.Frames(first.timestamp_us[:count], first.can_id[:count], first.data[:count])
+        sliced = bus.Frames(first.timestamp_us[:count], first.can_id[:count], first.data[:count])
         started = time.perf_counter()
         decode.decode_signals_reference(sliced, db, specs)
         reference_decode_s = time.perf_counter() - started

@@ -24,7 +24,7 @@ RESULT = ROOT / "benchmarks" / "results" / "simulate.json"
 CHILD = r"""
 import json, resource, sys, tempfile
 from pathlib import Path
-from lib import sessions
+from lib.sim import sessions
 section = json.loads(sys.argv[1])
 with tempfile.TemporaryDirectory() as tmp:
     config = sessions.FleetConfig.from_params(section)

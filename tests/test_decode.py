@@ -11,21 +11,23 @@ import cantools
 import numpy as np
 import pandas as pd
 import pytest
+from _mapping import params_signal_mapping
 from cantools.database.conversion import BaseConversion
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from lib import can as lcan
+from lib import bus
 from lib import decode as dec
-from lib import sensors as sens
+from lib.sim import encoding as enc
+from lib.sim import sensors as sens
 
-DB = lcan.build_database()
-SPECS = dec.mapping_from_params(dec.default_mapping())
+DB = enc.build_database()
+SPECS = dec.mapping_from_params(params_signal_mapping())
 MAPPED = {s.message for s in SPECS}
 
 
 @functools.cache
-def session_frames(duration_s: float = 3.0, seed: int = 1) -> lcan.Frames:
+def session_frames(duration_s: float = 3.0, seed: int = 1) -> bus.Frames:
     """A few seconds of a moving machine through the sensor suite, as bus frames."""
     t = np.arange(0.0, duration_s, 1 / 500)
     w = 2 * np.pi * 0.8
@@ -42,17 +44,17 @@ def session_frames(duration_s: float = 3.0, seed: int = 1) -> lcan.Frames:
     }
     cfg = sens.SuiteConfig(bus=sens.BusConfig(frame_loss_rate=0.0))
     out = sens.SensorSuite(cfg).simulate(truth, seed)
-    return lcan.encode_streams(out.streams, DB)
+    return enc.encode_streams(out.streams, DB)
 
 
-def assert_frames_equal(a: lcan.Frames, b: lcan.Frames) -> None:
+def assert_frames_equal(a: bus.Frames, b: bus.Frames) -> None:
     np.testing.assert_array_equal(a.timestamp_us, b.timestamp_us)
     np.testing.assert_array_equal(a.can_id, b.can_id)
     np.testing.assert_array_equal(a.data, b.data)
 
 
-def candump_lines(frames: lcan.Frames) -> list[bytes]:
-    return lcan.format_candump(frames).splitlines(keepends=True)
+def candump_lines(frames: bus.Frames) -> list[bytes]:
+    return bus.format_candump(frames).splitlines(keepends=True)
 
 
 def write_lines(path: Path, lines: list[bytes]) -> Path:
@@ -66,31 +68,31 @@ def write_lines(path: Path, lines: list[bytes]) -> Path:
 @pytest.mark.parametrize("suffix", [".log", ".log.gz"])
 def test_fast_reader_equals_python_can(tmp_path: Path, suffix: str) -> None:
     frames = session_frames()
-    path = lcan.write_log(tmp_path / f"s{suffix}", frames)
-    fast, bad = dec.read_frames(path)
-    assert_frames_equal(fast, dec.read_frames_reference(path))
+    path = bus.write_log(tmp_path / f"s{suffix}", frames)
+    fast, bad = bus.read_frames(path)
+    assert_frames_equal(fast, bus.read_frames_reference(path))
     assert_frames_equal(fast, frames)
-    assert bad.as_dict() == dict.fromkeys(dec.BAD_KINDS, 0)
+    assert bad.as_dict() == dict.fromkeys(bus.BAD_KINDS, 0)
     assert bad.lines == bad.frames == len(frames)
 
 
 def test_fast_reader_handles_other_layouts(tmp_path: Path) -> None:
     """No direction field, CRLF, short fraction, mixed channel names: same frames as python-can."""
     frames = session_frames().take(slice(0, 300))
-    text = lcan.format_candump(frames, channel="can0", direction=None).replace(b"\n", b"\r\n")
+    text = bus.format_candump(frames, channel="can0", direction=None).replace(b"\n", b"\r\n")
     text += b"(1700000009.5) vcan12 18F029E3#0011223344556677 T\n"
     path = tmp_path / "x.log"
     path.write_bytes(text)
-    fast, bad = dec.read_frames(path)
-    assert_frames_equal(fast, dec.read_frames_reference(path))
+    fast, bad = bus.read_frames(path)
+    assert_frames_equal(fast, bus.read_frames_reference(path))
     assert fast.timestamp_us[-1] == 1_700_000_009_500_000 and len(fast) == 301
-    assert bad.as_dict() == dict.fromkeys(dec.BAD_KINDS, 0)
+    assert bad.as_dict() == dict.fromkeys(bus.BAD_KINDS, 0)
 
 
 @pytest.mark.parametrize("suffix", [".log", ".log.gz", ".asc", ".blf"])
 def test_vectorized_decode_equals_cantools(tmp_path: Path, suffix: str) -> None:
-    path = lcan.write_log(tmp_path / f"s{suffix}", session_frames())
-    frames, _ = dec.read_frames(path)
+    path = bus.write_log(tmp_path / f"s{suffix}", session_frames())
+    frames, _ = bus.read_frames(path)
     fast, bad_fast = dec.decode_signals(frames, DB, SPECS)
     ref, bad_ref = dec.decode_signals_reference(frames, DB, SPECS)
     assert set(fast) == set(dec.FEATURES) == set(ref)
@@ -113,7 +115,7 @@ def test_signed_and_motorola_signals_match_cantools() -> None:
     db = cantools.database.load_string(dbc, database_format="dbc")
     rng = np.random.default_rng(3)
     data = rng.integers(0, 256, size=(400, 8), dtype=np.uint8)
-    frames = lcan.Frames(
+    frames = bus.Frames(
         np.arange(400, dtype=np.int64) * 10_000,
         np.full(400, db.messages[0].frame_id, np.uint32),
         data,
@@ -149,15 +151,15 @@ def test_known_values_round_trip(tmp_path: Path) -> None:
         stream(sens.BOOM_IMU, sens.SSI2, t, PitchAngle=ramp_deg, RollAngle=np.full(t.size, 1.5)),
         stream(sens.HEAD_PRESSURE, sens.HYDP, t + 0.003, Pressure=np.full(t.size, 12_345.0)),
     ]
-    frames = lcan.encode_streams(streams, DB)
-    path = lcan.write_log(tmp_path / "k.log", frames)
+    frames = enc.encode_streams(streams, DB)
+    path = bus.write_log(tmp_path / "k.log", frames)
     specs = dec.mapping_from_params(
         {
             "boom_angle_rad": {"message": "SSI2_BOOM", "signal": "PitchAngle"},
             "positive_pressure_pa": {"message": "HYDP_HEAD", "signal": "Pressure"},
         }
     )
-    signals, bad = dec.decode_signals(dec.read_frames(path)[0], DB, specs)
+    signals, bad = dec.decode_signals(bus.read_frames(path)[0], DB, specs)
     t_boom, boom = signals["boom_angle_rad"]
     np.testing.assert_allclose(boom, np.deg2rad(ramp_deg), atol=np.deg2rad(1 / 32768) / 2 + 1e-12)
     np.testing.assert_allclose(signals["positive_pressure_pa"][1], 12_345e3, atol=1e3)  # 2 kPa/bit
@@ -182,7 +184,7 @@ def test_bad_lines_each_counted(tmp_path: Path) -> None:
     lines[60] = b"(1700000000.000000) can0 20000080#0000000000000000 R\n"  # error frame
     lines.insert(70, b"\n")
     path = write_lines(tmp_path / "bad.log", lines)
-    got, bad = dec.read_frames(path)
+    got, bad = bus.read_frames(path)
     assert bad["truncated_line"] == 2 and bad["bad_hex"] == 2 and bad["wrong_dlc"] == 1
     assert bad["unknown_id"] == 1 and bad.blank_lines == 1 and bad["non_monotonic"] == 0
     keep = np.setdiff1d(np.arange(n), [10, 20, 30, 40, 50, 60])
@@ -192,7 +194,7 @@ def test_bad_lines_each_counted(tmp_path: Path) -> None:
 
 def test_unknown_ids_counted_and_ignored() -> None:
     frames = session_frames()
-    names = [getattr(lcan.lookup_message(DB, int(c)), "name", None) for c in frames.can_id]
+    names = [getattr(dec.lookup_message(DB, int(c)), "name", None) for c in frames.can_id]
     expected = sum(name not in MAPPED for name in names)
     assert any(name == "EEC1" for name in names)
     signals, bad = dec.decode_signals(frames, DB, SPECS)
@@ -205,7 +207,7 @@ def test_unknown_ids_counted_and_ignored() -> None:
 def test_priority_bits_ignored() -> None:
     frames = session_frames()
     other_prio = (frames.can_id & np.uint32(~(7 << 26) & 0x1FFFFFFF)) | np.uint32(3 << 26)
-    moved = lcan.Frames(frames.timestamp_us, other_prio, frames.data)
+    moved = bus.Frames(frames.timestamp_us, other_prio, frames.data)
     a, _ = dec.decode_signals(frames, DB, SPECS)
     b, _ = dec.decode_signals(moved, DB, SPECS)
     for f in dec.FEATURES:
@@ -217,7 +219,7 @@ def test_not_available_becomes_nan(tmp_path: Path) -> None:
     p = np.full(t.size, 5000.0)
     p[50:60] = np.nan  # the encoder sends n/a as all ones
     streams = [stream(sens.HEAD_PRESSURE, sens.HYDP, t, Pressure=p)]
-    path = lcan.write_log(tmp_path / "na.log", lcan.encode_streams(streams, DB))
+    path = bus.write_log(tmp_path / "na.log", enc.encode_streams(streams, DB))
     spec = [dec.SignalSpec("positive_pressure_pa", "HYDP_HEAD", "Pressure")]
     table, bad = dec.decode_log(path, DB, spec, rate_hz=100.0)
     assert bad["not_available"] == 10
@@ -231,7 +233,7 @@ def test_non_monotonic_sorted_and_counted(tmp_path: Path) -> None:
     lines = candump_lines(frames)
     lines[100], lines[101] = lines[101], lines[100]
     lines.append(lines[5])  # a late duplicate of an early frame
-    got, bad = dec.read_frames(write_lines(tmp_path / "nm.log", lines))
+    got, bad = bus.read_frames(write_lines(tmp_path / "nm.log", lines))
     assert bad["non_monotonic"] == 2 and len(got) == len(frames) + 1
     assert (np.diff(got.timestamp_us) >= 0).all()
 
@@ -239,10 +241,10 @@ def test_non_monotonic_sorted_and_counted(tmp_path: Path) -> None:
 def test_gap_is_nan_and_masked_not_interpolated(tmp_path: Path) -> None:
     frames = session_frames()
     t = frames.timestamp_s - frames.timestamp_s[0]
-    head = np.asarray([lcan.lookup_message(DB, int(c)) is not None for c in frames.can_id])
+    head = np.asarray([dec.lookup_message(DB, int(c)) is not None for c in frames.can_id])
     head &= dec._pgn_sa(frames.can_id) == dec._pgn_sa(DB.get_message_by_name("HYDP_HEAD").frame_id)
     drop = head & (t > 1.0) & (t < 1.6)
-    path = lcan.write_log(tmp_path / "gap.log", frames.take(np.flatnonzero(~drop)))
+    path = bus.write_log(tmp_path / "gap.log", frames.take(np.flatnonzero(~drop)))
     table, bad = dec.decode_log(path, DB, SPECS, max_gap_s=0.25)
     assert bad["gap"] == 1 and bad["bus_off"] == 0
     t_abs = table["t_s"] + table.attrs["t0_epoch_s"] - frames.timestamp_s[0]
@@ -261,7 +263,7 @@ def test_bus_off_period_counted(tmp_path: Path) -> None:
     frames = session_frames()
     t = frames.timestamp_s - frames.timestamp_s[0]
     keep = np.flatnonzero((t < 1.0) | (t > 2.0))
-    table, bad = dec.decode_log(lcan.write_log(tmp_path / "off.log", frames.take(keep)), DB, SPECS)
+    table, bad = dec.decode_log(bus.write_log(tmp_path / "off.log", frames.take(keep)), DB, SPECS)
     assert bad["bus_off"] == 1 and bad["gap"] == len(dec.FEATURES)
     t_abs = table["t_s"] + table.attrs["t0_epoch_s"] - frames.timestamp_s[0]
     assert table.loc[(t_abs > 1.05) & (t_abs < 1.95), "gap_any"].all()
@@ -307,8 +309,8 @@ def test_reader_property_corrupted_text(tmp_path: Path, ops: list) -> None:
     path = tmp_path / "fuzz.log"
     path.write_bytes(text)
     try:
-        got, bad = dec.read_frames(path)
-    except dec.LogParseError as exc:
+        got, bad = bus.read_frames(path)
+    except bus.LogParseError as exc:
         assert str(path) in str(exc)
         return
     n_lines = text.count(b"\n") + (not text.endswith(b"\n")) if text else 0
@@ -334,24 +336,24 @@ def test_reader_property_corrupted_text(tmp_path: Path, ops: list) -> None:
 def test_not_a_log_raises_with_file_and_line(tmp_path: Path) -> None:
     text = tmp_path / "notes.log"
     text.write_text("hello\nthis is a README\n")
-    with pytest.raises(dec.LogParseError, match=r"notes\.log.*line 1"):
-        dec.read_frames(text)
+    with pytest.raises(bus.LogParseError, match=r"notes\.log.*line 1"):
+        bus.read_frames(text)
     junk = tmp_path / "junk.log.gz"
     junk.write_bytes(gzip.compress(np.random.default_rng(0).bytes(5000)))
-    with pytest.raises(dec.LogParseError, match=r"junk\.log\.gz.*line \d+"):
-        dec.read_frames(junk)
+    with pytest.raises(bus.LogParseError, match=r"junk\.log\.gz.*line \d+"):
+        bus.read_frames(junk)
     empty = tmp_path / "empty.log"
     empty.write_bytes(b"")
-    with pytest.raises(dec.LogParseError, match="empty"):
-        dec.read_frames(empty)
+    with pytest.raises(bus.LogParseError, match="empty"):
+        bus.read_frames(empty)
     blf = tmp_path / "fake.blf"
     blf.write_bytes(b"LOGG" + bytes(200))
-    with pytest.raises(dec.LogParseError, match=r"fake\.blf"):
-        dec.read_frames(blf)
+    with pytest.raises(bus.LogParseError, match=r"fake\.blf"):
+        bus.read_frames(blf)
     gz = tmp_path / "broken.log.gz"
     gz.write_bytes(b"\x1f\x8bnot gzip")
-    with pytest.raises(dec.LogParseError, match=r"broken\.log\.gz"):
-        dec.read_frames(gz)
+    with pytest.raises(bus.LogParseError, match=r"broken\.log\.gz"):
+        bus.read_frames(gz)
 
 
 # --------------------------------------------------------------------------- mapping and units
@@ -359,7 +361,7 @@ def test_not_a_log_raises_with_file_and_line(tmp_path: Path) -> None:
 
 def test_mapping_errors() -> None:
     assert [s.feature for s in SPECS] == list(dec.FEATURES)
-    assert dec.default_mapping()["boom_angle_rad"] == {
+    assert params_signal_mapping()["boom_angle_rad"] == {
         "message": "SSI2_BOOM",
         "signal": "PitchAngle",
     }
@@ -424,7 +426,7 @@ def make_raw_dir(root: Path, suffix: str = ".log", db: cantools.db.Database = DB
     rows = []
     for k, seed in enumerate((1, 2)):
         log_id = f"L60H_{k:03d}"
-        lcan.write_log(raw / "logs" / f"{log_id}{suffix}", session_frames(seed=seed))
+        bus.write_log(raw / "logs" / f"{log_id}{suffix}", session_frames(seed=seed))
         rows.append(
             {
                 "log_id": log_id,
@@ -454,7 +456,7 @@ def test_decode_dataset_index_and_bad_table(tmp_path: Path) -> None:
     assert (index["full_scale_load_kg"] == 6000.0).all() and (index["n_samples"] > 100).all()
     table = pd.read_parquet(tmp_path / "out" / index["path"][0])
     assert list(table.columns[: 1 + len(dec.FEATURES)]) == ["t_s", *dec.FEATURES]
-    assert list(bad.columns) == ["log_id", *dec.BAD_KINDS, "frames"]
+    assert list(bad.columns) == ["log_id", *bus.BAD_KINDS, "frames"]
     assert (bad["unknown_id"] > 0).all() and (bad["truncated_line"] == 0).all()
 
 
@@ -482,7 +484,7 @@ def test_unknown_machine_is_an_error(tmp_path: Path) -> None:
 
 def test_bring_your_own_logs_asc_renamed_dbc(tmp_path: Path) -> None:
     """ASC logs + a DBC with other names and units decode to the default set's values."""
-    own = cantools.database.load_string(lcan.dbc_text(), database_format="dbc")
+    own = cantools.database.load_string(enc.dbc_text(), database_format="dbc")
     boom = own.get_message_by_name("SSI2_BOOM")
     boom.name = "BoomIMU_Slope"
     boom.get_signal_by_name("PitchAngle").name = "BoomPitch"
@@ -491,7 +493,7 @@ def test_bring_your_own_logs_asc_renamed_dbc(tmp_path: Path) -> None:
     pressure = head.get_signal_by_name("Pressure")
     pressure.unit, pressure.conversion = "bar", BaseConversion.factory(scale=0.02, offset=0.0)
     own = cantools.database.load_string(own.as_dbc_string(), database_format="dbc")
-    mapping = dec.default_mapping()
+    mapping = params_signal_mapping()
     mapping["boom_angle_rad"] = {"message": "BoomIMU_Slope", "signal": "BoomPitch"}
     mapping["positive_pressure_pa"] = {"message": "LiftCylHead", "signal": "Pressure"}
     default_idx, _ = dec.decode_dataset(
@@ -512,7 +514,7 @@ def test_bring_your_own_logs_asc_renamed_dbc(tmp_path: Path) -> None:
 
 def test_decode_dataset_writes_index_and_bad_frames_and_clears_stale(tmp_path) -> None:
     """The index and bad-frame tables land next to the parquet files; old outputs go."""
-    from lib import sessions
+    from lib.sim import sessions
 
     raw = tmp_path / "raw"
     config = sessions.FleetConfig.from_params(
@@ -530,7 +532,7 @@ def test_decode_dataset_writes_index_and_bad_frames_and_clears_stale(tmp_path) -
     out.mkdir()
     (out / "GONE_0001.parquet").write_text("stale")
     index, bad = dec.decode_dataset(
-        raw, out, dec.mapping_from_params(dec.default_mapping()), progress=None
+        raw, out, dec.mapping_from_params(params_signal_mapping()), progress=None
     )
     assert not (out / "GONE_0001.parquet").exists()
     written = pd.read_csv(out / dec.INDEX_NAME)

@@ -67,10 +67,13 @@ def test_ground_truth_is_read_by_no_downstream_stage() -> None:
         for dep in spec.get("deps", []):
             assert not dep.startswith("data/truth"), f"stage {name} reads ground truth"
     offenders = []
-    for path in [*(ROOT / "src" / "lib").glob("*.py"), *NOTEBOOKS]:
-        if path.stem in {"sessions", "00_simulate"}:
-            continue
-        if "data/truth" in path.read_text() or "truth_dir" in path.read_text():
+    library = (ROOT / "src" / "lib").rglob("*.py")
+    for path in [*library, *NOTEBOOKS]:
+        rel = path.relative_to(ROOT).parts
+        if "sim" in rel or path.name in {"00_simulate.ipynb", "paths.py"}:
+            continue  # the simulator, its stage, and the module naming every location
+        text = path.read_text()
+        if "data/truth" in text or "truth_dir" in text or "paths.TRUTH" in text:
             offenders.append(path.name)
     assert not offenders, f"only the simulator may touch data/truth: {offenders}"
 

@@ -9,7 +9,7 @@ import can
 import pandas as pd
 import pytest
 
-from lib import sessions
+from lib.sim import sessions
 
 TINY = {
     "machines": ["L60H"],

@@ -9,13 +9,16 @@ import can as pycan
 import cantools
 import numpy as np
 import pytest
+from _mapping import params_signal_mapping
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from lib import can as lcan
-from lib import sensors as sens
+from lib import bus
+from lib import decode as dec
+from lib.sim import encoding as enc
+from lib.sim import sensors as sens
 
-DB = lcan.build_database()
+DB = enc.build_database()
 SIGNALS = [(m.name, s.name) for m in DB.messages for s in m.signals]
 
 
@@ -54,27 +57,27 @@ def short_session(duration_s: float = 3.0, seed: int = 1, loss: float = 0.0) -> 
 def test_j1939_id_compose_decompose(priority: int, sa: int, dp: int, pf: int, ps: int) -> None:
     pgn = (dp << 16) | (pf << 8) | (ps if pf >= 240 else 0)
     da = ps if pf < 240 else 0xFF
-    cid = lcan.j1939_can_id(pgn, sa, priority, destination_address=da)
+    cid = bus.j1939_can_id(pgn, sa, priority, destination_address=da)
     assert 0 <= cid < 1 << 29
-    f = lcan.j1939_fields(cid)
+    f = bus.j1939_fields(cid)
     assert (f.priority, f.pgn, f.source_address, f.destination_address) == (priority, pgn, sa, da)
-    prio, pgn_a, sa_a, da_a = lcan.j1939_fields_array(np.array([cid, cid], dtype=np.uint32))
+    prio, pgn_a, sa_a, da_a = bus.j1939_fields_array(np.array([cid, cid], dtype=np.uint32))
     assert int(pgn_a[1]) == pgn and int(sa_a[0]) == sa and int(prio[0]) == priority
     assert int(da_a[0]) == da
 
 
 def test_j1939_known_ids() -> None:
-    assert lcan.j1939_can_id(61482, 0xE3) == 0x18F02AE3
-    assert lcan.j1939_can_id(61444, 0x00, priority=3) == 0x0CF00400
+    assert bus.j1939_can_id(61482, 0xE3) == 0x18F02AE3
+    assert bus.j1939_can_id(61444, 0x00, priority=3) == 0x0CF00400
     with pytest.raises(ValueError):
-        lcan.j1939_can_id(61482, 0x100)
+        bus.j1939_can_id(61482, 0x100)
 
 
 # --------------------------------------------------------------------------- DBC
 
 
 def test_dbc_layout_and_file_round_trip(tmp_path: Path) -> None:
-    path = lcan.write_dbc(tmp_path / "suite.dbc")
+    path = enc.write_dbc(tmp_path / "suite.dbc")
     loaded = cantools.database.load_file(str(path))
     assert [m.name for m in loaded.messages] == [m.name for m in DB.messages]
     for a in DB.messages:
@@ -83,14 +86,14 @@ def test_dbc_layout_and_file_round_trip(tmp_path: Path) -> None:
         assert [(s.name, s.start, s.length, s.scale, s.offset) for s in a.signals] == [
             (s.name, s.start, s.length, s.scale, s.offset) for s in b.signals
         ]
-    keys = [lcan.j1939_fields(m.frame_id) for m in DB.messages]
+    keys = [bus.j1939_fields(m.frame_id) for m in DB.messages]
     assert len({(k.pgn, k.source_address) for k in keys}) == len(DB.messages)
     # the three IMUs: same PGNs, different source addresses
     for kind, pgn in [("SSI2", 61481), ("ARI", 61482), ("ACCS", 61485), ("ANGACC", 0xFF40)]:
-        sas = {lcan.j1939_fields(DB.get_message_by_name(f"{kind}_{x}").frame_id).source_address
+        sas = {bus.j1939_fields(DB.get_message_by_name(f"{kind}_{x}").frame_id).source_address
                for x in ("BODY", "BOOM", "TILT")}  # fmt: skip
         assert sas == {0xE2, 0xE3, 0xE4}
-        assert lcan.j1939_fields(DB.get_message_by_name(f"{kind}_BOOM").frame_id).pgn == pgn
+        assert bus.j1939_fields(DB.get_message_by_name(f"{kind}_BOOM").frame_id).pgn == pgn
     ssi2 = DB.get_message_by_name("SSI2_BOOM").get_signal_by_name("PitchAngle")
     assert (ssi2.length, ssi2.scale, ssi2.offset) == (24, 1 / 32768, -250.0)
     eec1 = DB.get_message_by_name("EEC1")
@@ -101,17 +104,18 @@ def test_dbc_layout_and_file_round_trip(tmp_path: Path) -> None:
 
 def test_lookup_ignores_priority_and_skips_foreign_ids() -> None:
     for m in DB.messages:
-        f = lcan.j1939_fields(m.frame_id)
+        f = bus.j1939_fields(m.frame_id)
         for prio in range(8):
-            assert lcan.lookup_message(DB, lcan.j1939_can_id(f.pgn, f.source_address, prio)) is m
-    assert lcan.lookup_message(DB, lcan.j1939_can_id(61481, 0x55)) is None  # same PGN, other SA
+            assert dec.lookup_message(DB, bus.j1939_can_id(f.pgn, f.source_address, prio)) is m
+    assert dec.lookup_message(DB, bus.j1939_can_id(61481, 0x55)) is None  # same PGN, other SA
 
 
-def test_thesis_signals_exist() -> None:
-    for msg, sig in lcan.THESIS_SIGNALS.values():
-        DB.get_message_by_name(msg).get_signal_by_name(sig)
-        assert not msg.startswith(("EEC1", "ET1"))
-    assert len(lcan.THESIS_SIGNALS) == 11  # section 3.5.1's features
+def test_params_mapping_names_signals_of_the_fleet_dbc() -> None:
+    mapping = params_signal_mapping()
+    for entry in mapping.values():
+        DB.get_message_by_name(entry["message"]).get_signal_by_name(entry["signal"])
+        assert not entry["message"].startswith(("EEC1", "ET1"))
+    assert len(mapping) == 11  # section 3.5.1's features
 
 
 # --------------------------------------------------------------------------- encoder
@@ -120,13 +124,13 @@ def test_thesis_signals_exist() -> None:
 def _check_one(msg_name: str, sig_name: str, x: float, decoded: float, raw: int) -> None:
     sig = DB.get_message_by_name(msg_name).get_signal_by_name(sig_name)
     lo = float(sig.offset)
-    hi = lcan.raw_max_valid(sig.length) * float(sig.scale) + float(sig.offset)
+    hi = bus.raw_max_valid(sig.length) * float(sig.scale) + float(sig.offset)
     if np.isnan(x):
-        assert raw == lcan.raw_not_available(sig.length)
+        assert raw == bus.raw_not_available(sig.length)
     elif x <= lo:
         assert raw == 0
     elif x >= hi:
-        assert raw == lcan.raw_max_valid(sig.length)
+        assert raw == bus.raw_max_valid(sig.length)
     else:
         assert abs(decoded - x) <= float(sig.scale) / 2 * (1 + 1e-9) + 1e-12
 
@@ -152,17 +156,12 @@ def message_values(draw):
 @given(message_values())
 def test_encode_decode_round_trip_every_signal(case) -> None:
     msg, vals = case
-    data = lcan.encode_payload(msg, {k: np.array([v]) for k, v in vals.items()}, 1)
+    data = enc.encode_payload(msg, {k: np.array([v]) for k, v in vals.items()}, 1)
     assert data.shape == (1, 8) and data.dtype == np.uint8
     raw = DB.decode_message(msg.frame_id, data[0].tobytes(), decode_choices=False, scaling=False)
     phys = DB.decode_message(msg.frame_id, data[0].tobytes(), decode_choices=False)
-    mine = lcan.decode_payload(msg, data)
     for name, x in vals.items():
         _check_one(msg.name, name, x, phys[name], raw[name])
-        if raw[name] > lcan.raw_max_valid(msg.get_signal_by_name(name).length):
-            assert np.isnan(mine[name][0])
-        else:
-            assert mine[name][0] == pytest.approx(phys[name], rel=1e-12, abs=1e-12)
     # unused bits are ones
     used = 0
     for s in msg.signals:
@@ -174,18 +173,29 @@ def test_encode_decode_round_trip_every_signal(case) -> None:
 @settings(max_examples=100, deadline=None)
 @given(st.sampled_from(DB.messages), st.data())
 def test_encoder_matches_cantools_for_exact_values(msg, data) -> None:
-    raws = {s.name: data.draw(st.integers(0, lcan.raw_max_valid(s.length))) for s in msg.signals}
+    raws = {s.name: data.draw(st.integers(0, bus.raw_max_valid(s.length))) for s in msg.signals}
     phys = {s.name: raws[s.name] * float(s.scale) + float(s.offset) for s in msg.signals}
-    mine = lcan.encode_payload(msg, {k: np.array([v]) for k, v in phys.items()}, 1)[0].tobytes()
+    mine = enc.encode_payload(msg, {k: np.array([v]) for k, v in phys.items()}, 1)[0].tobytes()
     ref = DB.encode_message(msg.frame_id, raws, scaling=False, padding=True)
     assert mine == ref
+
+
+def _decode_with_cantools(msg, data: np.ndarray) -> dict[str, np.ndarray]:
+    """Physical values per signal, NaN where the raw value is beyond J1939's valid range."""
+    out: dict[str, list[float]] = {s.name: [] for s in msg.signals}
+    for row in data:
+        raw = DB.decode_message(msg.frame_id, row.tobytes(), decode_choices=False, scaling=False)
+        for s in msg.signals:
+            valid = raw[s.name] <= bus.raw_max_valid(s.length)
+            out[s.name].append(raw[s.name] * s.scale + s.offset if valid else np.nan)
+    return {k: np.asarray(v) for k, v in out.items()}
 
 
 def test_vectorised_encode_many_samples() -> None:
     msg = DB.get_message_by_name("ARI_BOOM")
     x = np.linspace(-300.0, 300.0, 10001)
-    data = lcan.encode_payload(msg, {"PitchRate": x, "YawRate": x[::-1]}, x.size)
-    out = lcan.decode_payload(msg, data)
+    data = enc.encode_payload(msg, {"PitchRate": x, "YawRate": x[::-1]}, x.size)
+    out = _decode_with_cantools(msg, data)
     inside = (x > -250) & (x < 251.99)
     assert np.max(np.abs(out["PitchRate"][inside] - x[inside])) <= msg.signals[0].scale / 2
     assert np.isnan(out["RollRate"]).all()  # not given -> not available
@@ -197,10 +207,10 @@ def test_vectorised_encode_many_samples() -> None:
 
 def test_encode_streams_time_order_and_bus_spacing() -> None:
     out = short_session()
-    frames = lcan.encode_streams(out.streams, DB, start_epoch_s=1_699_999_999.0)
+    frames = enc.encode_streams(out.streams, DB, start_epoch_s=1_699_999_999.0)
     assert len(frames) == sum(len(s) for s in out.streams)
     gaps = np.diff(frames.timestamp_us)
-    frame_us = lcan.FRAME_BITS_EXT8 / 500_000 * 1e6
+    frame_us = enc.FRAME_BITS_EXT8 / 500_000 * 1e6
     assert gaps.min() >= np.floor(frame_us)
     assert set(np.unique(frames.can_id).tolist()) <= {m.frame_id for m in DB.messages}
     t0 = frames.timestamp_s[0]
@@ -210,7 +220,7 @@ def test_encode_streams_time_order_and_bus_spacing() -> None:
 # --------------------------------------------------------------------------- logs
 
 
-def _edge_frames() -> lcan.Frames:
+def _edge_frames() -> bus.Frames:
     """Timestamps with every digit count and leading zeros, ids and data at the extremes."""
     ts = np.array(
         [0, 1, 999_999, 1_000_000, 9_999_999, 10_000_000, 123_456_789_012, 1_699_999_999_123_456],
@@ -220,47 +230,47 @@ def _edge_frames() -> lcan.Frames:
     data = np.arange(64, dtype=np.uint8).reshape(8, 8) * 4
     data[0] = 0
     data[1] = 0xFF
-    return lcan.Frames(ts, ids, data)
+    return bus.Frames(ts, ids, data)
 
 
 @pytest.mark.parametrize("which", ["session", "edges"])
 def test_fast_candump_equals_python_can_byte_for_byte(tmp_path: Path, which: str) -> None:
     if which == "session":
-        frames = lcan.encode_streams(short_session(loss=0.01).streams, DB)
+        frames = enc.encode_streams(short_session(loss=0.01).streams, DB)
     else:
         frames = _edge_frames()
-    fast = lcan.write_log(tmp_path / "fast.log", frames)
-    ref = lcan.write_log_python_can(tmp_path / "ref.log", frames)
+    fast = bus.write_log(tmp_path / "fast.log", frames)
+    ref = bus.write_log_python_can(tmp_path / "ref.log", frames)
     assert fast.read_bytes() == ref.read_bytes()
     line = fast.read_text().splitlines()[-1]
     assert line.startswith("(") and " can0 " in line and "#" in line
     # gzip variant: same text inside
-    gz = lcan.write_log(tmp_path / "fast.log.gz", frames)
-    ref_gz = lcan.write_log_python_can(tmp_path / "ref.log.gz", frames)
+    gz = bus.write_log(tmp_path / "fast.log.gz", frames)
+    ref_gz = bus.write_log_python_can(tmp_path / "ref.log.gz", frames)
     assert gzip.decompress(gz.read_bytes()) == ref.read_bytes()
     assert gzip.decompress(ref_gz.read_bytes()) == ref.read_bytes()
 
 
 def test_candump_without_direction_is_plain_candump() -> None:
-    f = lcan.Frames(
+    f = bus.Frames(
         np.array([1_699_999_999_123_456], np.int64),
         np.array([0x18F02AE3], np.uint32),
         np.arange(8, dtype=np.uint8).reshape(1, 8) * 0x11,
     )
-    text = lcan.format_candump(f, direction=None)
+    text = bus.format_candump(f, direction=None)
     assert text == b"(1699999999.123456) can0 18F02AE3#0011223344556677\n"
 
 
 def test_read_back_and_decode_recovers_sensor_values(tmp_path: Path) -> None:
     out = short_session(loss=0.01)
-    frames = lcan.encode_streams(out.streams, DB)
-    path = lcan.write_log(tmp_path / "session.log", frames)
+    frames = enc.encode_streams(out.streams, DB)
+    path = bus.write_log(tmp_path / "session.log", frames)
     decoded: dict[str, dict[str, list[float]]] = {}
     stamps: dict[str, list[float]] = {}
     n = 0
     for msg in pycan.LogReader(str(path)):
         n += 1
-        m = lcan.lookup_message(DB, msg.arbitration_id)
+        m = dec.lookup_message(DB, msg.arbitration_id)
         assert m is not None
         vals = DB.decode_message(m.frame_id, bytes(msg.data), decode_choices=False)
         for k, v in vals.items():
@@ -268,7 +278,7 @@ def test_read_back_and_decode_recovers_sensor_values(tmp_path: Path) -> None:
         stamps.setdefault(m.name, []).append(msg.timestamp)
     assert n == len(frames)
     for stream in out.streams:
-        name = lcan.message_name(stream.source, stream.kind)
+        name = enc.message_name(stream.source, stream.kind)
         msg = DB.get_message_by_name(name)
         got = decoded[name]
         assert len(stamps[name]) == len(stream)
@@ -277,22 +287,23 @@ def test_read_back_and_decode_recovers_sensor_values(tmp_path: Path) -> None:
             x = stream.signals.get(sig.name, np.full(len(stream), np.nan))
             y = np.asarray(got[sig.name])
             na = np.isnan(x)
-            na_value = lcan.raw_not_available(sig.length) * sig.scale + sig.offset
+            na_value = bus.raw_not_available(sig.length) * sig.scale + sig.offset
             assert np.allclose(y[na], na_value)
-            hi = lcan.raw_max_valid(sig.length) * sig.scale + sig.offset
+            hi = bus.raw_max_valid(sig.length) * sig.scale + sig.offset
             xc = np.clip(x[~na], sig.offset, hi)
             assert np.max(np.abs(y[~na] - xc), initial=0.0) <= sig.scale / 2 + 1e-9
-    # the vectorised decoder agrees with cantools
-    vec = lcan.decode_frames(lcan.read_log(path), DB)
-    np.testing.assert_allclose(vec["SSI2_BOOM"]["PitchAngle"], decoded["SSI2_BOOM"]["PitchAngle"])
-    assert set(vec) == set(decoded)
+    # the decode stage's vectorised decoder agrees with cantools
+    specs = dec.mapping_from_params(params_signal_mapping())
+    vec, _ = dec.decode_signals(bus.read_frames_reference(path), DB, specs)
+    boom_deg = np.degrees(vec["boom_angle_rad"][1])
+    np.testing.assert_allclose(boom_deg, decoded["SSI2_BOOM"]["PitchAngle"], rtol=1e-12)
 
 
 @pytest.mark.parametrize("suffix", [".asc", ".blf"])
 def test_asc_and_blf_via_python_can(tmp_path: Path, suffix: str) -> None:
-    frames = lcan.encode_streams(short_session(1.0).streams, DB)
-    path = lcan.write_log(tmp_path / f"session{suffix}", frames)
-    back = lcan.read_log(path)
+    frames = enc.encode_streams(short_session(1.0).streams, DB)
+    path = bus.write_log(tmp_path / f"session{suffix}", frames)
+    back = bus.read_frames_reference(path)
     assert len(back) == len(frames)
     np.testing.assert_array_equal(back.can_id, frames.can_id)
     np.testing.assert_array_equal(back.data, frames.data)
@@ -304,12 +315,12 @@ def test_asc_and_blf_via_python_can(tmp_path: Path, suffix: str) -> None:
 
 def test_write_log_rejects_unknown_suffix(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="unknown log format"):
-        lcan.write_log(tmp_path / "x.csv", lcan.Frames.empty())
+        bus.write_log(tmp_path / "x.csv", bus.Frames.empty())
 
 
 def test_out_of_order_timestamps_clamped_like_python_can(tmp_path: Path) -> None:
     f = _edge_frames()
-    shuffled = lcan.Frames(f.timestamp_us[::-1].copy(), f.can_id, f.data)
-    fast = lcan.write_log(tmp_path / "a.log", shuffled)
-    ref = lcan.write_log_python_can(tmp_path / "b.log", shuffled)
+    shuffled = bus.Frames(f.timestamp_us[::-1].copy(), f.can_id, f.data)
+    fast = bus.write_log(tmp_path / "a.log", shuffled)
+    ref = bus.write_log_python_can(tmp_path / "b.log", shuffled)
     assert fast.read_bytes() == ref.read_bytes()

@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from lib import sensors as sens
+from lib.sim import sensors as sens
 
 FS_HZ = 500.0
 

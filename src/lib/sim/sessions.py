@@ -1,7 +1,7 @@
 """Generate the simulated fleet's weighing sessions as raw CAN logs (the ``simulate`` stage).
 
-Plans (``lib.scenarios``) -> truth (``lib.simulation``) -> sensor streams (``lib.sensors``) ->
-frames and log files (``lib.can``). Sessions are integrated in batches and written one file
+Plans (``lib.sim.scenarios``) -> truth (``lib.sim.dynamics``) -> sensor streams
+(``lib.sim.sensors``) -> frames (``lib.sim.encoding``) and log files (``lib.bus``). Sessions are integrated in batches and written one file
 each as soon as a batch is done, so memory stays bounded however large the fleet is; batches
 run in parallel worker processes.
 
@@ -25,7 +25,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from lib import can, fleet, scenarios, sensors, simulation
+from lib import bus
+from lib.sim import dynamics, encoding, fleet, scenarios, sensors
 
 LOG_SUFFIXES = (".log", ".log.gz", ".asc", ".blf")
 EPOCH_START_S = 1_700_000_000.0  # 2023-11-14: where the first machine's first log starts
@@ -182,20 +183,20 @@ def _run_batch(job: _BatchJob) -> list[dict[str, Any]]:
     config = job.config
     machines = [fleet.get_machine(p.machine) for p in job.plans]
     inputs = [p.inputs for p in job.plans]
-    truths = simulation.simulate_truth(
-        machines, inputs, step_hz=config.step_hz, out_hz=config.out_hz
-    )
+    truths = dynamics.simulate_truth(machines, inputs, step_hz=config.step_hz, out_hz=config.out_hz)
     suite_config = sensors.SuiteConfig()
-    bus = replace(suite_config.bus, frame_loss_rate=config.frame_loss_rate)
-    suite_config = replace(suite_config, bus=bus)
+    bus_config = replace(suite_config.bus, frame_loss_rate=config.frame_loss_rate)
+    suite_config = replace(suite_config, bus=bus_config)
     suite = sensors.SensorSuite(suite_config)
-    database = can.build_database()
+    database = encoding.build_database()
     rows = []
     for plan, truth in zip(job.plans, truths, strict=True):
         output = suite.simulate(truth, seed=plan.seed, oil_temp_c=plan.inputs.oil_temperature_c)
-        frames = can.encode_streams(output.streams, database, start_epoch_s=job.starts[plan.log_id])
+        frames = encoding.encode_streams(
+            output.streams, database, start_epoch_s=job.starts[plan.log_id]
+        )
         log_path = job.raw_dir / "logs" / f"{plan.log_id}{config.log_suffix}"
-        can.write_log(log_path, frames)
+        bus.write_log(log_path, frames)
         truth_path = job.truth_dir / f"{plan.log_id}.parquet"
         truth_table(truth, config.out_hz, config.truth_hz).to_parquet(truth_path, index=False)
         rows.append(
@@ -304,7 +305,7 @@ def generate(
                 rows.extend(batch_rows)
                 _report(progress, done, len(jobs), started)
     manifest = pd.DataFrame(rows).sort_values("log_id").reset_index(drop=True)
-    can.write_dbc(raw_dir / "fleet.dbc")
+    encoding.write_dbc(raw_dir / "fleet.dbc")
     manifest[MANIFEST_COLUMNS].to_csv(raw_dir / "manifest.csv", index=False)
     machine_table(config.machines).to_csv(raw_dir / "machines.csv", index=False)
     manifest.to_csv(truth_dir / "manifest.csv", index=False)

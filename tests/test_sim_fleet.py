@@ -8,7 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from lib.fleet import (
+from lib.sim.checks import constant_inputs
+from lib.sim.dynamics import simulate_truth
+from lib.sim.fleet import (
     BOOM_COG_ALONG_BOUNDS,
     BUCKET_PIN_ABOVE_FLOOR,
     BUCKET_PIN_BEHIND_WALL,
@@ -25,9 +27,7 @@ from lib.fleet import (
     lift_moment_arm_m,
     sources_table,
 )
-from lib.physics_checks import constant_inputs
-from lib.scenarios import DISTRIBUTIONS
-from lib.simulation import simulate_truth
+from lib.sim.scenarios import DISTRIBUTIONS
 
 EXPECTED_ORDER = ["L60H", "L90H", "L120H", "L150H", "L180H", "L220H", "L260H", "L350H"]
 # physics.md linkage table: level-boom moment arm (m), static head pressure empty / full (MPa)

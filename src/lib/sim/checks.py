@@ -1,6 +1,6 @@
 """Checks of the simulator against ``shared/reference/physics.md``, measured from its signals.
 
-Each check runs a small, purpose-built session through ``lib.simulation`` (the same code that
+Each check runs a small, purpose-built session through ``lib.sim.dynamics`` (the same code that
 generates the fleet) and measures one quantity the way a test engineer would on a machine:
 static head pressure with the boom held level, the boom-suspension oscillation period while
 driving on a rough road, the loaded raise time at high idle, the head-pressure ripple while
@@ -14,9 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lib import fleet, scenarios, simulation
-from lib.fleet import Machine
-from lib.scenarios import SessionInputs
+from lib.sim import dynamics, fleet, scenarios
+from lib.sim.fleet import Machine
+from lib.sim.scenarios import SessionInputs
 
 FS_HZ = 100.0
 DRIVING_SPEED_M_S = 3.0  # 10.8 km/h: above the BSS AUTO threshold of 9.5 km/h (physics.md)
@@ -47,7 +47,7 @@ def constant_inputs(machine: Machine, duration_s: float, **overrides) -> Session
 
 def _simulate(machines: Sequence[Machine], inputs: list[SessionInputs], options=None) -> list:
     """One vectorized run, one machine per session."""
-    return simulation.simulate_truth(list(machines), inputs, options=options)
+    return dynamics.simulate_truth(list(machines), inputs, options=options)
 
 
 def static_head_pressure_mpa(
@@ -154,7 +154,7 @@ def bss_responses(machines: Sequence[Machine], payloads_kg: Sequence[float]) -> 
     """Time the boom mode after a bump, with friction (as built) and without."""
     inputs = [bss_inputs(m, float(p)) for m, p in zip(machines, payloads_kg, strict=True)]
     with_friction = _simulate(machines, inputs)
-    frictionless = _simulate(machines, inputs, simulation.SimulationOptions(friction=False))
+    frictionless = _simulate(machines, inputs, dynamics.SimulationOptions(friction=False))
     result = []
     for real, free in zip(with_friction, frictionless, strict=True):
         after = real["t_s"] > BUMP_AT_S + 0.3
@@ -214,11 +214,11 @@ def energy_residual_fraction(machine: Machine, lossless: bool) -> float:
         initial_boom_angle_rad=-0.3,
     )
     options = (
-        simulation.SimulationOptions(
+        dynamics.SimulationOptions(
             friction=False, damping=False, restrictor=False, hose_losses=False
         )
         if lossless
-        else simulation.SimulationOptions()
+        else dynamics.SimulationOptions()
     )
     r = _simulate([machine], [inputs], options)[0]
     stored = r["kinetic_energy_j"] + r["potential_energy_j"] + r["compliance_energy_j"]

@@ -1,6 +1,6 @@
 """Weighing-session plans: what the operator, the engine and the terrain do (thesis 3.5.1).
 
-A plan is input to ``lib.simulation``; it holds no physics. The thesis's logs were weighing
+A plan is input to ``lib.sim.dynamics``; it holds no physics. The thesis's logs were weighing
 sessions: a known payload (weighed on a ±20 kg weighbridge) stays in the bucket while the
 machine performs lifts under a scenario, lowering between lifts.
 
@@ -56,7 +56,7 @@ import numpy as np
 from scipy import signal
 
 if TYPE_CHECKING:
-    from lib.fleet import Machine
+    from lib.sim.fleet import Machine
 
 
 @dataclass
@@ -1444,11 +1444,11 @@ def build_session(
 
 
 def resolve_machine(machine: Machine | str) -> Machine:
-    """A ``Machine`` as is; a name through ``lib.fleet`` (``get_machine``, else the ``FLEET``
+    """A ``Machine`` as is; a name through ``lib.sim.fleet`` (``get_machine``, else the ``FLEET``
     or ``FLEET_DESIGN`` registry). Unknown names raise ``ValueError`` naming ``machines``."""
     if not isinstance(machine, str):
         return machine
-    from lib import fleet
+    from lib.sim import fleet
 
     getter = getattr(fleet, "get_machine", None)
     try:
@@ -1462,7 +1462,7 @@ def resolve_machine(machine: Machine | str) -> Machine:
                 return next(m for m in registry if m.name == machine)
     except (LookupError, ValueError, StopIteration) as exc:
         raise ValueError(f"machines: unknown machine {machine!r}") from exc
-    raise ValueError(f"machines: cannot resolve {machine!r}: lib.fleet has no machine registry")
+    raise ValueError(f"machines: cannot resolve {machine!r}: lib.sim.fleet has no machine registry")
 
 
 def machine_seed_sequence(seed: int, machine_name: str) -> np.random.SeedSequence:

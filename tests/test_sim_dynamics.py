@@ -9,10 +9,10 @@ import math
 import numpy as np
 import pytest
 
-from lib.fleet import get_machine
-from lib.physics_checks import FS_HZ, constant_inputs
-from lib.scenarios import ARRAY_FIELDS, SessionInputs
-from lib.simulation import SimulationOptions, hose_loss_pa, simulate_truth
+from lib.sim.checks import FS_HZ, constant_inputs
+from lib.sim.dynamics import SimulationOptions, hose_loss_pa, simulate_truth
+from lib.sim.fleet import get_machine
+from lib.sim.scenarios import ARRAY_FIELDS, SessionInputs
 
 G_M_S2 = 9.81
 FLEET = ("L60H", "L90H", "L120H", "L150H", "L180H", "L220H", "L260H", "L350H")

@@ -1,6 +1,6 @@
 """The thesis's sensor suite (section 3.5): truth signals -> per-sensor sample streams.
 
-The simulator (``lib.simulation.simulate_truth``) gives noise-free SI signals on a fine grid
+The simulator (``lib.sim.dynamics.simulate_truth``) gives noise-free SI signals on a fine grid
 (500 Hz by default). This module turns them into what the machine's sensors put on the CAN
 bus: two hose pressure transducers (head = positive, rod = negative side of one lift cylinder)
 and three identical J1939 IMUs (body, boom, tilt linkage), plus the engine ECU's traffic that a
@@ -17,7 +17,7 @@ Modelling choices (documented because downstream stages see their fingerprints):
 * **Clock and bus timing.** Every sensor has its own clock: a phase (uniform over one output
   period) and a rate error (ppm). A sample leaves the sensor after a fixed processing latency
   plus a random jitter (uniform 0.1-1 ms by default). Each frame is lost with probability
-  ``frame_loss_rate``. Bus serialisation (frames cannot overlap) is done in ``lib.can``.
+  ``frame_loss_rate``. Bus serialisation (frames cannot overlap) is done in ``lib.sim.encoding``.
 * **Accelerometer = specific force.** The accelerometer reads kinematic acceleration minus
   gravity, in sensor axes: at rest and pitched nose-up by theta the longitudinal channel
   reads ``+g sin(theta)``. So the body IMU's longitudinal acceleration is
@@ -49,7 +49,7 @@ Modelling choices (documented because downstream stages see their fingerprints):
   white electronic noise (0.2 bar per sample) and output saturation.
 
 Units: the streams carry the DBC's physical units (deg, deg/s, deg/s^2, m/s^2, kPa, degC,
-rpm) so that ``lib.can`` only quantises; names say so.
+rpm) so that ``lib.sim.encoding`` only quantises; names say so.
 """
 
 from __future__ import annotations
@@ -74,7 +74,7 @@ ENGINE_ECU = "engine_ecu"
 IMUS = (BODY_IMU, BOOM_IMU, TILT_IMU)
 PRESSURES = (HEAD_PRESSURE, ROD_PRESSURE)
 
-# Message kinds each source transmits (DBC names are built from these in ``lib.can``).
+# Message kinds each source transmits (DBC names are built from these in ``lib.sim.encoding``).
 SSI2, ARI, ACCS, ANGACC, HYDP, EEC1, ET1 = "SSI2", "ARI", "ACCS", "ANGACC", "HYDP", "EEC1", "ET1"
 IMU_KINDS = (SSI2, ARI, ACCS, ANGACC)
 

@@ -99,8 +99,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lib.fleet import Machine
-from lib.scenarios import ARRAY_FIELDS, SessionInputs
+from lib.sim.fleet import Machine
+from lib.sim.scenarios import ARRAY_FIELDS, SessionInputs
 
 GRAVITY_M_S2 = 9.81
 P_ATM_PA = 1.0e5
@@ -167,7 +167,7 @@ class SimulationOptions:
 
 # what ``simulate_truth(..., options=None)`` uses: all physics on, no energy bookkeeping
 DEFAULT_OPTIONS = SimulationOptions(energy_bookkeeping=False)
-SUPPORTS_MIXED_MACHINES = True  # simulate_truth takes one Machine per session (lib.sessions)
+SUPPORTS_MIXED_MACHINES = True  # simulate_truth takes one Machine per session (lib.sim.sessions)
 
 
 def _rot(c: np.ndarray, s: np.ndarray, x: np.ndarray | float, z: np.ndarray | float):

@@ -1,11 +1,13 @@
-"""CAN layer: J1939 DBC, vectorised frame encoding, bus timing and log files (candump/ASC/BLF).
+"""The simulated fleet's CAN encoding: its J1939 DBC, source addresses, frame packing, bus timing.
 
-The simulated sensors (``lib.sensors``) speak J1939 on one bus, as the thesis's logs: 29-bit
+Identifiers, frame blocks and log files are ``lib.bus``'s (shared with the decode stage); this
+module is the simulator's side only: what the sensor suite sends and how it is packed. The
+simulated sensors (``lib.sim.sensors``) speak J1939 on one bus, as the thesis's logs: 29-bit
 identifiers ``priority(3) | EDP | DP | PF | PS | SA``. The three IMUs are the same part,
 so they send the *same PGNs* from different source addresses; the two pressure transducers
 likewise. The DBC gives each (PGN, SA) its own message (``SSI2_BOOM``, ``HYDP_HEAD``, ...)
 because cantools matches frame ids exactly; **a decoder must match frames by (PGN, SA) and
-ignore the priority bits** (``lookup_message`` does; J1939 lets a node change priority).
+ignore the priority bits** (``lib.decode`` does; J1939 lets a node change priority).
 
 Layout (Intel/little-endian, unsigned offset-binary, unused bits = 1; raw all-ones =
 "not available", J1939 valid range ends at 0xFA.. / 0xFAFF / 0xFAFFFF, values beyond are
@@ -45,14 +47,12 @@ integer microseconds since the epoch (as SocketCAN does), so timestamps strictly
 
 from __future__ import annotations
 
-import gzip
 import math
 import time
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
-import can
 import cantools
 import numpy as np
 from cantools.database.can import Database, Message, Node, Signal
@@ -61,56 +61,8 @@ from cantools.database.can.attribute_definition import AttributeDefinition
 from cantools.database.can.formats.dbc_specifics import DbcSpecifics
 from cantools.database.conversion import BaseConversion
 
-from lib import sensors
-
-# --------------------------------------------------------------------------- J1939 identifiers
-
-PDU2_MIN_PF = 240  # PF >= 240: PDU2 (broadcast, PS = group extension)
-
-
-def j1939_can_id(
-    pgn: int, source_address: int, priority: int = 6, destination_address: int = 0xFF
-) -> int:
-    """29-bit J1939 identifier; for PDU1 PGNs (PF < 240) the PS byte is the destination."""
-    if not (0 <= priority <= 7 and 0 <= pgn < 1 << 18 and 0 <= source_address <= 0xFF):
-        raise ValueError("priority 0..7, PGN 18 bit, SA 8 bit")
-    pf = (pgn >> 8) & 0xFF
-    if pf < PDU2_MIN_PF:
-        pgn = (pgn & 0x3FF00) | (destination_address & 0xFF)
-    return (priority << 26) | (pgn << 8) | source_address
-
-
-@dataclass(frozen=True)
-class J1939Id:
-    """Fields of a J1939 identifier (``destination_address`` is 0xFF for PDU2 = global)."""
-
-    priority: int
-    pgn: int
-    source_address: int
-    destination_address: int
-
-
-def j1939_fields(can_id: int) -> J1939Id:
-    """Decompose a 29-bit J1939 identifier."""
-    prio, pgn, sa, da = j1939_fields_array(np.asarray([can_id], dtype=np.uint32))
-    return J1939Id(int(prio[0]), int(pgn[0]), int(sa[0]), int(da[0]))
-
-
-def j1939_fields_array(
-    can_id: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Vectorised decomposition: (priority, PGN, SA, DA) arrays."""
-    cid = np.asarray(can_id, dtype=np.uint32) & np.uint32(0x1FFFFFFF)
-    prio = (cid >> 26) & 0x7
-    sa = cid & 0xFF
-    pf = (cid >> 16) & 0xFF
-    ps = (cid >> 8) & 0xFF
-    edp_dp = (cid >> 24) & 0x3
-    pdu1 = pf < PDU2_MIN_PF
-    pgn = (edp_dp << 16) | (pf << 8) | np.where(pdu1, 0, ps)
-    da = np.where(pdu1, ps, 0xFF)
-    return prio, pgn, sa, da
-
+from lib import bus
+from lib.sim import sensors
 
 # --------------------------------------------------------------------------- message layout
 
@@ -277,34 +229,6 @@ def _layout() -> list[tuple[str, str, KindSpec]]:
     return out
 
 
-# The thesis's decoded features (section 3.5.1) -> (message, signal).
-THESIS_SIGNALS: dict[str, tuple[str, str]] = {
-    "roll_angle_deg": ("SSI2_BODY", "RollAngle"),
-    "pitch_angle_deg": ("SSI2_BODY", "PitchAngle"),
-    "pitch_rate_deg_s": ("ARI_BODY", "PitchRate"),
-    "pitch_acc_deg_s2": ("ANGACC_BODY", "PitchAngAcc"),
-    "linear_acc_m_s2": ("ACCS_BODY", "LongitudinalAcc"),
-    "tilt_angle_deg": ("SSI2_TILT", "PitchAngle"),
-    "boom_angle_deg": ("SSI2_BOOM", "PitchAngle"),
-    "boom_rate_deg_s": ("ARI_BOOM", "PitchRate"),
-    "boom_acc_deg_s2": ("ANGACC_BOOM", "PitchAngAcc"),
-    "head_pressure_kpa": ("HYDP_HEAD", "Pressure"),
-    "rod_pressure_kpa": ("HYDP_ROD", "Pressure"),
-}
-
-
-def raw_max_valid(length: int) -> int:
-    """Largest J1939 valid raw value (0xFA, 0xFAFF, 0xFAFFFF...; all-ones-minus-one below 8 bit)."""
-    if length < 8:
-        return (1 << length) - 2
-    return ((0xFA + 1) << (length - 8)) - 1
-
-
-def raw_not_available(length: int) -> int:
-    """All-ones raw value: J1939 "not available"."""
-    return (1 << length) - 1
-
-
 # --------------------------------------------------------------------------- DBC
 
 
@@ -323,7 +247,7 @@ def _attr_defs() -> dict[str, AttributeDefinition]:
 
 def _dbc_max(s: SignalSpec) -> float:
     """Physical value of the largest valid raw, rounded up to 1e-6 (cantools checks <= max)."""
-    return math.ceil((raw_max_valid(s.length) * s.scale + s.offset) * 1e6) / 1e6
+    return math.ceil((bus.raw_max_valid(s.length) * s.scale + s.offset) * 1e6) / 1e6
 
 
 def _object_database() -> Database:
@@ -339,7 +263,7 @@ def _object_database() -> Database:
                 length=s.length,
                 byte_order="little_endian",
                 is_signed=False,
-                raw_invalid=raw_not_available(s.length),
+                raw_invalid=bus.raw_not_available(s.length),
                 conversion=BaseConversion.factory(scale=s.scale, offset=s.offset),
                 minimum=s.offset,
                 maximum=_dbc_max(s),
@@ -356,7 +280,7 @@ def _object_database() -> Database:
         )
         messages.append(
             Message(
-                frame_id=j1939_can_id(spec.pgn, sa, spec.priority),
+                frame_id=bus.j1939_can_id(spec.pgn, sa, spec.priority),
                 name=name,
                 length=8,
                 signals=signals,
@@ -401,65 +325,6 @@ def write_dbc(path: str | Path) -> Path:
     return p
 
 
-def lookup_message(db: Database, can_id: int) -> Message | None:
-    """The message of a frame by (PGN, SA), ignoring priority; None for foreign traffic."""
-    return _pgn_sa_index(db).get(_pgn_sa_key(can_id))
-
-
-def _pgn_sa_key(can_id: int) -> tuple[int, int]:
-    f = j1939_fields(can_id)
-    return f.pgn, f.source_address
-
-
-def _pgn_sa_index(db: Database) -> dict[tuple[int, int], Message]:
-    return {_pgn_sa_key(m.frame_id): m for m in db.messages}
-
-
-# --------------------------------------------------------------------------- frames
-
-
-@dataclass(frozen=True)
-class Frames:
-    """A block of extended 8-byte CAN frames: epoch microseconds, 29-bit ids, payload bytes."""
-
-    timestamp_us: np.ndarray  # int64, microseconds since the Unix epoch
-    can_id: np.ndarray  # uint32, 29-bit
-    data: np.ndarray  # uint8, shape (n, 8)
-
-    def __len__(self) -> int:
-        return int(self.can_id.shape[0])
-
-    @property
-    def timestamp_s(self) -> np.ndarray:
-        """Timestamps as float seconds (exact to the microsecond below year 2242)."""
-        return self.timestamp_us / 1e6
-
-    @staticmethod
-    def empty() -> Frames:
-        """No frames."""
-        return Frames(np.zeros(0, np.int64), np.zeros(0, np.uint32), np.zeros((0, 8), np.uint8))
-
-    @staticmethod
-    def concat(parts: Iterable[Frames]) -> Frames:
-        """Concatenate blocks (no re-ordering)."""
-        parts = list(parts)
-        if not parts:
-            return Frames.empty()
-        return Frames(
-            np.concatenate([p.timestamp_us for p in parts]),
-            np.concatenate([p.can_id for p in parts]),
-            np.concatenate([p.data for p in parts]),
-        )
-
-    def take(self, index: np.ndarray) -> Frames:
-        """Subset / re-order."""
-        return Frames(self.timestamp_us[index], self.can_id[index], self.data[index])
-
-    def sorted(self) -> Frames:
-        """Time order (stable: ties keep their order)."""
-        return self.take(np.argsort(self.timestamp_us, kind="stable"))
-
-
 def _spec_of(message: Message) -> list[tuple[int, int, float, float]]:
     return [
         (s.start, s.length, float(s.scale), float(s.offset))
@@ -481,41 +346,16 @@ def encode_payload(message: Message, signals: Mapping[str, np.ndarray], n: int) 
             raise ValueError(f"{message.name}.{sig.name}: only unsigned Intel signals")
         phys = signals.get(sig.name)
         if phys is None:
-            raw = np.full(n, raw_not_available(sig.length), dtype=np.uint64)
+            raw = np.full(n, bus.raw_not_available(sig.length), dtype=np.uint64)
         else:
             x = np.broadcast_to(np.asarray(phys, dtype=float), (n,))
             r = np.rint((x - float(sig.offset)) / float(sig.scale))
-            r = np.clip(r, 0.0, float(raw_max_valid(sig.length)))
-            r = np.where(np.isnan(x), float(raw_not_available(sig.length)), r)
+            r = np.clip(r, 0.0, float(bus.raw_max_valid(sig.length)))
+            r = np.where(np.isnan(x), float(bus.raw_not_available(sig.length)), r)
             raw = r.astype(np.uint64)
         mask = np.uint64(((1 << sig.length) - 1) << sig.start)
         word = (word & ~mask) | (raw << np.uint64(sig.start))
     return word.astype("<u8").view(np.uint8).reshape(n, 8)
-
-
-def decode_payload(message: Message, data: np.ndarray) -> dict[str, np.ndarray]:
-    """Vectorised inverse of ``encode_payload``: physical values, NaN where n/a or error."""
-    word = np.ascontiguousarray(data, dtype=np.uint8).view("<u8").reshape(-1)
-    out = {}
-    for sig in message.signals:
-        raw = (word >> np.uint64(sig.start)) & np.uint64((1 << sig.length) - 1)
-        phys = raw.astype(float) * float(sig.scale) + float(sig.offset)
-        out[sig.name] = np.where(raw > raw_max_valid(sig.length), np.nan, phys)
-    return out
-
-
-def decode_frames(frames: Frames, db: Database) -> dict[str, dict[str, np.ndarray]]:
-    """Split a frame block by (PGN, SA) and decode: {message: {"t_s": ..., signal: ...}}."""
-    _, pgn, sa, _ = j1939_fields_array(frames.can_id)
-    key = pgn.astype(np.int64) << 8 | sa.astype(np.int64)
-    out: dict[str, dict[str, np.ndarray]] = {}
-    for (p, a), msg in _pgn_sa_index(db).items():
-        sel = np.flatnonzero(key == (p << 8 | a))
-        if sel.size:
-            d = decode_payload(msg, frames.data[sel])
-            d["t_s"] = frames.timestamp_s[sel]
-            out[msg.name] = d
-    return out
 
 
 FRAME_BITS_EXT8 = 150  # 29-bit id, 8 data bytes: 131 bits + 3 IFS + ~16 stuff bits (typical)
@@ -526,10 +366,10 @@ def encode_streams(
     db: Database | None = None,
     start_epoch_s: float = 1_700_000_000.0,
     bitrate_bps: float = 500_000.0,
-) -> Frames:
+) -> bus.Frames:
     """Sensor streams -> time-ordered frames on one bus, logger-stamped in epoch microseconds.
 
-    Frames queue at their ready time and go out back to back (``bitrate_bps``; 0 = no bus
+    bus.Frames queue at their ready time and go out back to back (``bitrate_bps``; 0 = no bus
     model, stamps = ready times); FIFO with ties to the lower id.
     """
     db = db or build_database()
@@ -541,7 +381,7 @@ def encode_streams(
         ids.append(np.full(n, msg.frame_id, dtype=np.uint32))
         payloads.append(encode_payload(msg, st.signals, n))
     if not ready:
-        return Frames.empty()
+        return bus.Frames.empty()
     t = np.concatenate(ready)
     cid = np.concatenate(ids)
     data = np.concatenate(payloads)
@@ -553,145 +393,14 @@ def encode_streams(
         start = np.maximum.accumulate(t - k) + k  # t_i = max(ready_i, t_{i-1} + frame)
         t = start + frame_s  # stamped at the end of reception
     t_us = np.round(t * 1e6).astype(np.int64) + int(round(start_epoch_s * 1e6))
-    return Frames(t_us, cid, data)
-
-
-# --------------------------------------------------------------------------- log writing
-
-_HEX = np.frombuffer(b"0123456789ABCDEF", dtype=np.uint8)
-_DIGITS = np.frombuffer(b"0123456789", dtype=np.uint8)
-
-
-def format_candump(frames: Frames, channel: str = "can0", direction: str | None = "R") -> bytes:
-    """Vectorised ``candump -L`` text, byte-identical to python-can's ``CanutilsLogWriter``.
-
-    Lines look like ``(1699999999.123456) can0 18F02AE3#0011223344556677 R``; python-can
-    appends the direction (``R`` received, ``T`` transmitted); ``direction=None`` omits it
-    (older can-utils format; both are read by ``can.LogReader`` and ``canplayer``).
-    Chunks must be passed in order (the out-of-order clamp is per call).
-    """
-    n = len(frames)
-    if n == 0:
-        return b""
-    # python-can stamps a frame older than its predecessor with the predecessor's time
-    ts = np.maximum.accumulate(np.asarray(frames.timestamp_us, dtype=np.int64))
-    if ts.min() < 0:
-        raise ValueError("timestamps before the epoch")
-    sec, usec = np.divmod(ts, 1_000_000)
-    n_sec = max(1, len(str(int(sec.max()))))
-    tail = f") {channel} ".encode()
-    end = (f" {direction}\n" if direction else "\n").encode()
-    width = 1 + n_sec + 1 + 6 + len(tail) + 8 + 1 + 16 + len(end)
-    buf = np.empty((n, width), dtype=np.uint8)
-    buf[:, 0] = ord("(")
-    col = 1
-    for j in range(n_sec):
-        p = 10 ** (n_sec - 1 - j)
-        d = _DIGITS[(sec // p) % 10]
-        if j < n_sec - 1:  # leading zeros become a gap byte (0), removed below
-            d = np.where(sec >= p, d, 0)
-        buf[:, col] = d
-        col += 1
-    buf[:, col] = ord(".")
-    col += 1
-    for j in range(6):
-        buf[:, col] = _DIGITS[(usec // 10 ** (5 - j)) % 10]
-        col += 1
-    buf[:, col : col + len(tail)] = np.frombuffer(tail, dtype=np.uint8)
-    col += len(tail)
-    cid = np.asarray(frames.can_id, dtype=np.uint32)
-    for j in range(8):
-        buf[:, col] = _HEX[(cid >> np.uint32(28 - 4 * j)) & np.uint32(0xF)]
-        col += 1
-    buf[:, col] = ord("#")
-    col += 1
-    data = np.asarray(frames.data, dtype=np.uint8)
-    buf[:, col : col + 16 : 2] = _HEX[data >> 4]
-    buf[:, col + 1 : col + 16 : 2] = _HEX[data & 0xF]
-    col += 16
-    buf[:, col:] = np.frombuffer(end, dtype=np.uint8)
-    flat = buf.reshape(-1)
-    if n_sec > 1 and (sec < 10 ** (n_sec - 1)).any():
-        flat = flat[flat != 0]
-    return flat.tobytes()
-
-
-def write_candump(
-    path: str | Path, frames: Frames, channel: str = "can0", chunk: int = 500_000
-) -> Path:
-    """Fast candump ``.log`` writer (gzip when the name ends in ``.gz``)."""
-    p = Path(path)
-    opener = gzip.open if p.suffix.lower() == ".gz" else open
-    kwargs = {"compresslevel": 6} if opener is gzip.open else {}
-    with opener(p, "wb", **kwargs) as f:
-        for i in range(0, len(frames), chunk):
-            f.write(format_candump(frames.take(slice(i, i + chunk)), channel))
-    return p
-
-
-def iter_messages(frames: Frames, channel: str = "can0") -> Iterator[can.Message]:
-    """python-can messages of a frame block (received, extended ids)."""
-    ts = frames.timestamp_us.tolist()
-    ids = frames.can_id.tolist()
-    for i in range(len(frames)):
-        yield can.Message(
-            timestamp=ts[i] / 1e6,
-            arbitration_id=ids[i],
-            is_extended_id=True,
-            is_rx=True,
-            dlc=8,
-            data=frames.data[i].tobytes(),
-            channel=channel,
-        )
-
-
-def write_log_python_can(path: str | Path, frames: Frames, channel: str = "can0") -> Path:
-    """Reference writer: python-can's ``can.Logger`` picks the format by suffix."""
-    p = Path(path)
-    with can.Logger(str(p)) as logger:
-        for msg in iter_messages(frames, channel):
-            logger.on_message_received(msg)
-    return p
-
-
-def write_log(
-    path: str | Path, frames: Frames, fmt: str | None = None, channel: str = "can0"
-) -> Path:
-    """Write a log: ``.log``/``.log.gz`` with the fast writer, ``.asc``/``.blf`` via python-can.
-
-    ``fmt`` overrides the suffix: "log", "log.gz", "asc", "blf" or "python-can" (the
-    reference writer for the suffix's format).
-    """
-    p = Path(path)
-    suffixes = [s.lower() for s in p.suffixes]
-    fmt = fmt or "".join(suffixes[-2:] if suffixes[-1:] == [".gz"] else suffixes[-1:]).lstrip(".")
-    if fmt in ("log", "log.gz"):
-        return write_candump(p, frames, channel)
-    if fmt in ("asc", "blf", "asc.gz", "python-can"):
-        return write_log_python_can(p, frames, channel)
-    raise ValueError(f"unknown log format {fmt!r} for {p}")
-
-
-def read_log(path: str | Path) -> Frames:
-    """Read any python-can log (``.log``, ``.asc``, ``.blf``, ``.gz``) back into frames."""
-    ts, ids, data = [], [], []
-    for msg in can.LogReader(str(path)):
-        if msg.is_error_frame or msg.is_remote_frame:
-            continue
-        ts.append(round(msg.timestamp * 1e6))
-        ids.append(msg.arbitration_id)
-        data.append(bytes(msg.data).ljust(8, b"\xff"))
-    if not ts:
-        return Frames.empty()
-    arr = np.frombuffer(b"".join(data), dtype=np.uint8).reshape(-1, 8)
-    return Frames(np.asarray(ts, np.int64), np.asarray(ids, np.uint32), arr.copy())
+    return bus.Frames(t_us, cid, data)
 
 
 # --------------------------------------------------------------------------- benchmark
 
 
 def benchmark(seconds_of_log: float = 60.0, seed: int = 0, workdir: str | Path = "/tmp") -> dict:
-    """Frames/s of encoding and of the fast vs python-can candump writer (not a test)."""
+    """bus.Frames/s of encoding and of the fast vs python-can candump writer (not a test)."""
     t = np.arange(0.0, seconds_of_log, 1 / 500)
     truth = {
         "t_s": t,
@@ -710,9 +419,9 @@ def benchmark(seconds_of_log: float = 60.0, seed: int = 0, workdir: str | Path =
     frames = encode_streams(out.streams, db)
     t2 = time.perf_counter()
     w = Path(workdir)
-    write_candump(w / "bench_fast.log", frames)
+    bus.write_candump(w / "bench_fast.log", frames)
     t3 = time.perf_counter()
-    write_log_python_can(w / "bench_pycan.log", frames)
+    bus.write_log_python_can(w / "bench_pycan.log", frames)
     t4 = time.perf_counter()
     n = len(frames)
     return {

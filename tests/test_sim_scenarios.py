@@ -1,4 +1,4 @@
-"""Session inputs and fleet plans (lib.scenarios): physical limits, specs, determinism."""
+"""Session inputs and fleet plans (lib.sim.scenarios): physical limits, specs, determinism."""
 
 from __future__ import annotations
 
@@ -9,13 +9,13 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from lib import scenarios as sc
+from lib.sim import scenarios as sc
 
 ARRAY_FIELDS = sc.ARRAY_FIELDS
 MOVING = {"driving", "accel_brake", "incline"}
 
 
-def machine(name: str):  # noqa: ANN201 - lib.fleet.Machine
+def machine(name: str):  # noqa: ANN201 - lib.sim.fleet.Machine
     """A fleet machine by name."""
     return sc.resolve_machine(name)
 

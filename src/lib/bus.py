@@ -1,0 +1,592 @@
+"""The CAN bus layer: J1939 identifiers, frame blocks, and candump/ASC/BLF logs read and written.
+
+Shared by the simulator (which writes logs) and the decode stage (which reads them); it
+imports nothing of ``lib``, so either side can change without touching the other.
+
+* **Identifiers.** 29-bit J1939 ids ``priority(3) | EDP | DP | PF | PS | SA``; a decoder
+  matches frames by (PGN, SA) and ignores the priority bits (J1939 lets a node change them).
+* **Frames.** ``Frames``: a block of 8-byte frames as three numpy arrays (epoch microseconds,
+  ids, payload bytes), the unit every reader returns and every writer takes.
+* **Reading.** ``read_frames`` is the one reader path: a vectorized candump parser for
+  ``.log``/``.log.gz`` and python-can for ``.asc``/``.blf``; it counts what a field log
+  contains (cut lines, bad hex, wrong DLC, error/remote frames, time going backwards) in
+  ``BadFrames`` instead of dropping it silently. ``read_frames_reference`` (python-can's
+  ``LogReader`` for every format) is the obviously-correct twin the tests hold it to.
+* **Writing.** ``write_log``: a vectorized candump writer byte-identical to python-can's
+  ``CanutilsLogWriter`` (``write_log_python_can``, the reference), ASC/BLF via python-can.
+
+Bad-frame kinds (``BadFrames.counts``), each counted once per occurrence; the reader fills the
+first ones, ``lib.decode`` the rest:
+
+* ``truncated_line``: a text line whose structure is incomplete or malformed (cut line, garbage
+  outside the hex fields, odd number of data hex digits). Dropped.
+* ``bad_hex``: structure fine but the id or data field holds non-hex characters. Dropped.
+* ``wrong_dlc``: a well-formed frame whose payload is not 8 bytes (J1939 single frames are
+  8 bytes; other-length traffic is dropped here too). Dropped.
+* ``unknown_id``: error and remote frames seen by the reader, plus (counted by the decoder)
+  frames that no mapped message uses. Ignored.
+* ``not_available``: (decoder) mapped signal values whose raw bits are J1939 "not available"
+  or error range -> NaN.
+* ``non_monotonic``: frames stamped earlier than an earlier line (logger clock jumps, merged
+  files); kept, and the frames are stably sorted by time.
+* ``gap``: (decoder) intervals longer than ``max_gap_s`` between samples of one feature.
+* ``bus_off``: (decoder) intervals longer than ``max_gap_s`` with no frame at all on the bus.
+"""
+
+from __future__ import annotations
+
+import gzip
+import re
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import can
+import numpy as np
+
+# --------------------------------------------------------------------------- J1939 identifiers
+
+PDU2_MIN_PF = 240  # PF >= 240: PDU2 (broadcast, PS = group extension)
+
+
+def j1939_can_id(
+    pgn: int, source_address: int, priority: int = 6, destination_address: int = 0xFF
+) -> int:
+    """29-bit J1939 identifier; for PDU1 PGNs (PF < 240) the PS byte is the destination."""
+    if not (0 <= priority <= 7 and 0 <= pgn < 1 << 18 and 0 <= source_address <= 0xFF):
+        raise ValueError("priority 0..7, PGN 18 bit, SA 8 bit")
+    pf = (pgn >> 8) & 0xFF
+    if pf < PDU2_MIN_PF:
+        pgn = (pgn & 0x3FF00) | (destination_address & 0xFF)
+    return (priority << 26) | (pgn << 8) | source_address
+
+
+@dataclass(frozen=True)
+class J1939Id:
+    """Fields of a J1939 identifier (``destination_address`` is 0xFF for PDU2 = global)."""
+
+    priority: int
+    pgn: int
+    source_address: int
+    destination_address: int
+
+
+def j1939_fields(can_id: int) -> J1939Id:
+    """Decompose a 29-bit J1939 identifier."""
+    prio, pgn, sa, da = j1939_fields_array(np.asarray([can_id], dtype=np.uint32))
+    return J1939Id(int(prio[0]), int(pgn[0]), int(sa[0]), int(da[0]))
+
+
+def j1939_fields_array(
+    can_id: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Vectorised decomposition: (priority, PGN, SA, DA) arrays."""
+    cid = np.asarray(can_id, dtype=np.uint32) & np.uint32(0x1FFFFFFF)
+    prio = (cid >> 26) & 0x7
+    sa = cid & 0xFF
+    pf = (cid >> 16) & 0xFF
+    ps = (cid >> 8) & 0xFF
+    edp_dp = (cid >> 24) & 0x3
+    pdu1 = pf < PDU2_MIN_PF
+    pgn = (edp_dp << 16) | (pf << 8) | np.where(pdu1, 0, ps)
+    da = np.where(pdu1, ps, 0xFF)
+    return prio, pgn, sa, da
+
+
+def raw_max_valid(length: int) -> int:
+    """Largest J1939 valid raw value (0xFA, 0xFAFF, 0xFAFFFF...; all-ones-minus-one below 8 bit)."""
+    if length < 8:
+        return (1 << length) - 2
+    return ((0xFA + 1) << (length - 8)) - 1
+
+
+def raw_not_available(length: int) -> int:
+    """All-ones raw value: J1939 "not available"."""
+    return (1 << length) - 1
+
+
+# --------------------------------------------------------------------------- frames
+
+
+@dataclass(frozen=True)
+class Frames:
+    """A block of extended 8-byte CAN frames: epoch microseconds, 29-bit ids, payload bytes."""
+
+    timestamp_us: np.ndarray  # int64, microseconds since the Unix epoch
+    can_id: np.ndarray  # uint32, 29-bit
+    data: np.ndarray  # uint8, shape (n, 8)
+
+    def __len__(self) -> int:
+        return int(self.can_id.shape[0])
+
+    @property
+    def timestamp_s(self) -> np.ndarray:
+        """Timestamps as float seconds (exact to the microsecond below year 2242)."""
+        return self.timestamp_us / 1e6
+
+    @staticmethod
+    def empty() -> Frames:
+        """No frames."""
+        return Frames(np.zeros(0, np.int64), np.zeros(0, np.uint32), np.zeros((0, 8), np.uint8))
+
+    @staticmethod
+    def concat(parts: Iterable[Frames]) -> Frames:
+        """Concatenate blocks (no re-ordering)."""
+        parts = list(parts)
+        if not parts:
+            return Frames.empty()
+        return Frames(
+            np.concatenate([p.timestamp_us for p in parts]),
+            np.concatenate([p.can_id for p in parts]),
+            np.concatenate([p.data for p in parts]),
+        )
+
+    def take(self, index: np.ndarray) -> Frames:
+        """Subset / re-order."""
+        return Frames(self.timestamp_us[index], self.can_id[index], self.data[index])
+
+    def sorted(self) -> Frames:
+        """Time order (stable: ties keep their order)."""
+        return self.take(np.argsort(self.timestamp_us, kind="stable"))
+
+
+# --------------------------------------------------------------------------- bad input
+
+BAD_KINDS: tuple[str, ...] = (
+    "truncated_line",
+    "bad_hex",
+    "wrong_dlc",
+    "unknown_id",
+    "not_available",
+    "non_monotonic",
+    "gap",
+    "bus_off",
+)
+TEXT_SUFFIXES = (".log", ".log.gz")
+PYTHON_CAN_SUFFIXES = (".asc", ".asc.gz", ".blf")
+LOG_SUFFIXES = TEXT_SUFFIXES + PYTHON_CAN_SUFFIXES
+CAN_ERR_FLAG = 0x20000000  # SocketCAN: the id of an error frame carries this bit
+CAN_EFF_MASK = 0x1FFFFFFF
+MAX_UNPARSEABLE_FRACTION = 0.5  # more malformed than good lines: not a candump log
+
+
+class LogParseError(ValueError):
+    """A file that cannot be read as a CAN log; the message names the file and line."""
+
+
+@dataclass
+class BadFrames:
+    """Counts of every bad-frame kind (``BAD_KINDS``) plus reader bookkeeping.
+
+    ``lines`` = text lines (or python-can messages) read, ``blank_lines`` = empty ones,
+    ``frames`` = frames kept; for a text log ``lines == frames + blank_lines + truncated_line +
+    bad_hex + wrong_dlc + reader_unknown`` (``reader_unknown``: error/remote frames).
+    """
+
+    counts: dict[str, int] = field(default_factory=lambda: dict.fromkeys(BAD_KINDS, 0))
+    lines: int = 0
+    blank_lines: int = 0
+    frames: int = 0
+    reader_unknown: int = 0
+    first_bad: str = ""
+
+    def add(self, kind: str, n: int = 1) -> None:
+        """Count ``n`` occurrences of ``kind`` (a typo'd kind is an error, not a new key)."""
+        if kind not in self.counts:
+            raise KeyError(f"unknown bad-frame kind {kind!r}; kinds: {BAD_KINDS}")
+        self.counts[kind] += int(n)
+
+    def __getitem__(self, kind: str) -> int:
+        return self.counts[kind]
+
+    def merged(self, other: BadFrames) -> BadFrames:
+        """Sum of two stages' counts (bookkeeping taken from whichever has it)."""
+        out = BadFrames({k: self.counts[k] + other.counts[k] for k in BAD_KINDS})
+        out.lines = self.lines or other.lines
+        out.blank_lines = self.blank_lines or other.blank_lines
+        out.frames = self.frames or other.frames
+        out.reader_unknown = self.reader_unknown + other.reader_unknown
+        out.first_bad = self.first_bad or other.first_bad
+        return out
+
+    def as_dict(self) -> dict[str, int]:
+        """Counts only, in ``BAD_KINDS`` order (one row of the bad-frames table)."""
+        return {k: int(self.counts[k]) for k in BAD_KINDS}
+
+
+# --------------------------------------------------------------------------- readers
+
+
+def log_suffix(path: Path) -> str:
+    """The format suffix of a log name: ``.log``, ``.log.gz``, ``.asc``, ``.blf`` ..."""
+    s = [x.lower() for x in path.suffixes]
+    return "".join(s[-2:]) if s[-1:] == [".gz"] else "".join(s[-1:])
+
+
+_HEX_LUT = np.full(256, 255, dtype=np.uint8)
+for _i, _c in enumerate(b"0123456789ABCDEF"):
+    _HEX_LUT[_c] = _i
+for _i, _c in enumerate(b"abcdef"):
+    _HEX_LUT[_c] = 10 + _i
+_LINE_RE = re.compile(rb"^\((\d+)\.(\d+)\)[ \t]+(\S+)[ \t]+([^\s#]*)#(\S*)(?:[ \t]+(\S+))?$")
+_IS_HEX = re.compile(rb"^[0-9A-Fa-f]*$")
+
+
+def _usec(frac: bytes) -> int:
+    """Fraction digits -> microseconds (rounded half up beyond 6 digits)."""
+    if len(frac) <= 6:
+        return int(frac.ljust(6, b"0"))
+    return (int(frac) * 10**6 + 10 ** len(frac) // 2) // 10 ** len(frac)
+
+
+def _parse_line_slow(line: bytes) -> tuple[str, tuple[int, int, bytes] | None]:
+    """One candump line -> (outcome, frame); outcome 'ok', 'blank', 'reader_unknown' or a kind."""
+    s = line.strip()
+    if not s:
+        return "blank", None
+    m = _LINE_RE.match(s)
+    if m is None or (m.group(6) is not None and m.group(6) not in (b"R", b"T", b"r", b"t")):
+        return "truncated_line", None
+    sec, frac, _, cid_s, data = m.group(1, 2, 3, 4, 5)
+    if not cid_s:
+        return "truncated_line", None
+    if not _IS_HEX.match(cid_s) or len(cid_s) > 8:
+        return "bad_hex", None
+    if data[:1] == b"#":  # CAN FD: '##<flags><data>'
+        if len(data) < 2 or not _IS_HEX.match(data[1:2]):
+            return "bad_hex", None
+        data = data[2:]
+    cid = int(cid_s, 16)
+    if data[:1] in (b"R", b"r") or cid & CAN_ERR_FLAG:  # remote or error frame
+        return "reader_unknown", None
+    if not _IS_HEX.match(data):
+        return "bad_hex", None
+    if len(data) % 2:
+        return "truncated_line", None
+    if len(data) != 16:
+        return "wrong_dlc", None
+    t_us = int(sec) * 1_000_000 + _usec(frac)
+    return "ok", (t_us, cid & CAN_EFF_MASK, bytes.fromhex(data.decode()))
+
+
+def _fast_group(arr: np.ndarray, starts: np.ndarray, length: int, template: bytes) -> tuple:
+    """Vectorized parse of lines of one length laid out like ``template`` (a valid 8-byte line).
+
+    Returns (ok mask, t_us, can_id, data) for the rows; rows failing any check are left for
+    the slow path.
+    """
+    close = template.index(b")")
+    dot = template.index(b".")
+    hash_ = template.index(b"#")
+    rows = arr[starts[:, None] + np.arange(length)]
+    ok = (rows[:, 0] == ord("(")) & (rows[:, dot] == ord(".")) & (rows[:, close] == ord(")"))
+    ok &= (rows[:, close + 1] == ord(" ")) & (rows[:, hash_ - 9] == ord(" "))
+    ok &= rows[:, hash_] == ord("#")
+    digits_sec = rows[:, 1:dot].astype(np.int64) - 48
+    digits_frac = rows[:, dot + 1 : close].astype(np.int64) - 48
+    ok &= ((digits_sec >= 0) & (digits_sec <= 9)).all(axis=1)
+    ok &= ((digits_frac >= 0) & (digits_frac <= 9)).all(axis=1)
+    chan = rows[:, close + 2 : hash_ - 9]
+    ok &= ((chan > 32) & (chan < 127)).all(axis=1)
+    nib_id = _HEX_LUT[rows[:, hash_ - 8 : hash_]]
+    nib_data = _HEX_LUT[rows[:, hash_ + 1 : hash_ + 17]]
+    ok &= (nib_id < 16).all(axis=1) & (nib_data < 16).all(axis=1)
+    if length > hash_ + 17:
+        ok &= rows[:, hash_ + 17] == ord(" ")
+        ok &= np.isin(rows[:, hash_ + 18], np.frombuffer(b"RTrt", np.uint8))
+    sec = digits_sec @ (10 ** np.arange(dot - 2, -1, -1, dtype=np.int64))
+    n_frac = close - dot - 1
+    frac = digits_frac @ (10 ** np.arange(n_frac - 1, -1, -1, dtype=np.int64))
+    if n_frac <= 6:
+        usec = frac * 10 ** (6 - n_frac)
+    else:
+        usec = (frac * 10**6 + 10**n_frac // 2) // 10**n_frac
+    cid = (nib_id.astype(np.uint32) << (4 * np.arange(7, -1, -1, dtype=np.uint32))).sum(
+        axis=1, dtype=np.uint32
+    )
+    data = (nib_data[:, 0::2] << 4) | nib_data[:, 1::2]
+    err = (cid & np.uint32(CAN_ERR_FLAG)) != 0
+    ok &= ~err  # error frames go to the slow path, which classifies them
+    return ok, sec * 1_000_000 + usec, cid & np.uint32(CAN_EFF_MASK), data.astype(np.uint8)
+
+
+def _first_template(buf: bytes, starts: np.ndarray, ends: np.ndarray, idx: np.ndarray) -> bytes:
+    """A line among ``idx`` that the slow parser accepts as an 8-byte frame (or b"")."""
+    for i in idx[:20]:
+        line = buf[starts[i] : ends[i]]
+        outcome, _ = _parse_line_slow(line)
+        if outcome == "ok" and line == line.strip() and line.count(b" ") in (2, 3):
+            return line
+    return b""
+
+
+def parse_candump(buf: bytes, name: str = "<bytes>") -> tuple[Frames, BadFrames]:
+    """Parse candump ``-l``/``-L`` text: vectorized for the common layout, per line otherwise.
+
+    Frames are in file order (not yet sorted). Raises ``LogParseError`` when nothing or too
+    little of the text is a CAN log.
+    """
+    arr = np.frombuffer(buf, dtype=np.uint8)
+    nl = np.flatnonzero(arr == 10)
+    starts = np.concatenate([[0], nl + 1]).astype(np.int64)
+    ends = np.concatenate([nl, [arr.size]]).astype(np.int64)
+    if starts[-1] == arr.size:  # text ends with a newline: no last segment
+        starts, ends = starts[:-1], ends[:-1]
+    if ends.size:
+        has_cr = (ends > starts) & (arr[np.maximum(ends - 1, 0)] == 13)
+        ends = ends - has_cr
+    lengths = ends - starts
+    n_lines = int(starts.size)
+    bad = BadFrames(lines=n_lines)
+    done = np.zeros(n_lines, dtype=bool)
+    t_parts, id_parts, data_parts, line_parts = [], [], [], []
+    values, counts = np.unique(lengths[lengths > 0], return_counts=True)
+    for length in values[np.argsort(-counts)][:4]:
+        idx = np.flatnonzero(lengths == length)
+        if idx.size < 64:
+            break
+        template = _first_template(buf, starts, ends, idx)
+        if not template:
+            continue
+        ok, t_us, cid, data = _fast_group(arr, starts[idx], int(length), template)
+        done[idx[ok]] = True
+        t_parts.append(t_us[ok])
+        id_parts.append(cid[ok])
+        data_parts.append(data[ok])
+        line_parts.append(idx[ok])
+    slow_t, slow_id, slow_data, slow_line = [], [], [], []
+    first_bad = ""
+    for i in np.flatnonzero(~done):
+        line = buf[starts[i] : ends[i]]
+        outcome, frame = _parse_line_slow(line)
+        if outcome == "ok":
+            slow_t.append(frame[0])
+            slow_id.append(frame[1])
+            slow_data.append(frame[2])
+            slow_line.append(i)
+        elif outcome == "blank":
+            bad.blank_lines += 1
+        elif outcome == "reader_unknown":
+            bad.reader_unknown += 1
+            bad.add("unknown_id")
+        else:
+            bad.add(outcome)
+            if not first_bad and outcome in ("truncated_line", "bad_hex"):
+                first_bad = f"line {i + 1}: {outcome}: {line[:80]!r}"
+    if slow_t:
+        t_parts.append(np.asarray(slow_t, np.int64))
+        id_parts.append(np.asarray(slow_id, np.uint32))
+        data_parts.append(np.frombuffer(b"".join(slow_data), np.uint8).reshape(-1, 8))
+        line_parts.append(np.asarray(slow_line, np.int64))
+    bad.first_bad = first_bad
+    if not t_parts:
+        where = first_bad or "line 1: empty file"
+        raise LogParseError(f"{name}: not a candump log, no CAN frame found ({where})")
+    line_no = np.concatenate(line_parts)
+    order = np.argsort(line_no, kind="stable")  # back to file order
+    frames = Frames(
+        np.concatenate(t_parts)[order],
+        np.concatenate(id_parts)[order],
+        np.concatenate(data_parts)[order],
+    )
+    bad.frames = len(frames)
+    unparseable = bad["truncated_line"] + bad["bad_hex"]
+    if unparseable > MAX_UNPARSEABLE_FRACTION * (n_lines - bad.blank_lines):
+        raise LogParseError(
+            f"{name}: {unparseable} of {n_lines - bad.blank_lines} lines are not candump "
+            f"frames; first: {first_bad}"
+        )
+    return frames, bad
+
+
+def _read_bytes(path: Path) -> bytes:
+    try:
+        if log_suffix(path).endswith(".gz"):
+            with gzip.open(path, "rb") as f:
+                return f.read()
+        return path.read_bytes()
+    except (OSError, EOFError, gzip.BadGzipFile) as exc:
+        raise LogParseError(f"{path}: cannot read ({exc})") from exc
+
+
+def _read_python_can(path: Path, bad: BadFrames | None) -> Frames:
+    """Frames via ``can.LogReader``; non-8-byte and error/remote frames counted in ``bad``."""
+    ts, ids, data = [], [], []
+    n = 0
+    try:
+        reader = can.LogReader(str(path))
+        for msg in reader:
+            n += 1
+            if msg.is_error_frame or msg.is_remote_frame:
+                if bad is not None:
+                    bad.reader_unknown += 1
+                    bad.add("unknown_id")
+                continue
+            payload = bytes(msg.data)
+            if len(payload) != 8:
+                if bad is not None:
+                    bad.add("wrong_dlc")
+                continue
+            ts.append(round(msg.timestamp * 1e6))
+            ids.append(msg.arbitration_id & CAN_EFF_MASK)
+            data.append(payload)
+    except Exception as exc:  # python-can raises many types on junk; all mean "not a log"
+        raise LogParseError(f"{path}: not a readable CAN log at message {n + 1} ({exc!r})") from exc
+    if bad is not None:
+        bad.lines = n
+    if not ts:
+        raise LogParseError(f"{path}: no CAN frame found (message 1)")
+    arr = np.frombuffer(b"".join(data), np.uint8).reshape(-1, 8).copy()
+    return Frames(np.asarray(ts, np.int64), np.asarray(ids, np.uint32), arr)
+
+
+def _sort_counted(frames: Frames, bad: BadFrames) -> Frames:
+    """Count frames stamped before an earlier frame, then stable-sort by time."""
+    t = frames.timestamp_us
+    if t.size > 1:
+        backwards = t[1:] < np.maximum.accumulate(t)[:-1]
+        n = int(backwards.sum())
+        if n:
+            bad.add("non_monotonic", n)
+            return frames.sorted()
+    return frames
+
+
+def read_frames(path: Path) -> tuple[Frames, BadFrames]:
+    """Frames of one log (time-sorted) and the reader's counts; format by suffix.
+
+    ``.log``/``.log.gz``: fast vectorized candump parser; ``.asc``/``.asc.gz``/``.blf``:
+    python-can. Unreadable files raise ``LogParseError`` naming the file and first bad line.
+    """
+    path = Path(path)
+    suffix = log_suffix(path)
+    if suffix in TEXT_SUFFIXES:
+        frames, bad = parse_candump(_read_bytes(path), str(path))
+    elif suffix in PYTHON_CAN_SUFFIXES:
+        bad = BadFrames()
+        frames = _read_python_can(path, bad)
+        bad.frames = len(frames)
+    else:
+        raise LogParseError(f"{path}: unsupported log suffix {suffix!r}; use {LOG_SUFFIXES}")
+    return _sort_counted(frames, bad), bad
+
+
+def read_frames_reference(path: Path) -> Frames:
+    """Reference reader: python-can's ``LogReader``, any suffix; 8-byte data frames, file order."""
+    return _read_python_can(Path(path), None)
+
+
+# --------------------------------------------------------------------------- log writing
+
+_HEX = np.frombuffer(b"0123456789ABCDEF", dtype=np.uint8)
+_DIGITS = np.frombuffer(b"0123456789", dtype=np.uint8)
+
+
+def format_candump(frames: Frames, channel: str = "can0", direction: str | None = "R") -> bytes:
+    """Vectorised ``candump -L`` text, byte-identical to python-can's ``CanutilsLogWriter``.
+
+    Lines look like ``(1699999999.123456) can0 18F02AE3#0011223344556677 R``; python-can
+    appends the direction (``R`` received, ``T`` transmitted); ``direction=None`` omits it
+    (older can-utils format; both are read by ``can.LogReader`` and ``canplayer``).
+    Chunks must be passed in order (the out-of-order clamp is per call).
+    """
+    n = len(frames)
+    if n == 0:
+        return b""
+    # python-can stamps a frame older than its predecessor with the predecessor's time
+    ts = np.maximum.accumulate(np.asarray(frames.timestamp_us, dtype=np.int64))
+    if ts.min() < 0:
+        raise ValueError("timestamps before the epoch")
+    sec, usec = np.divmod(ts, 1_000_000)
+    n_sec = max(1, len(str(int(sec.max()))))
+    tail = f") {channel} ".encode()
+    end = (f" {direction}\n" if direction else "\n").encode()
+    width = 1 + n_sec + 1 + 6 + len(tail) + 8 + 1 + 16 + len(end)
+    buf = np.empty((n, width), dtype=np.uint8)
+    buf[:, 0] = ord("(")
+    col = 1
+    for j in range(n_sec):
+        p = 10 ** (n_sec - 1 - j)
+        d = _DIGITS[(sec // p) % 10]
+        if j < n_sec - 1:  # leading zeros become a gap byte (0), removed below
+            d = np.where(sec >= p, d, 0)
+        buf[:, col] = d
+        col += 1
+    buf[:, col] = ord(".")
+    col += 1
+    for j in range(6):
+        buf[:, col] = _DIGITS[(usec // 10 ** (5 - j)) % 10]
+        col += 1
+    buf[:, col : col + len(tail)] = np.frombuffer(tail, dtype=np.uint8)
+    col += len(tail)
+    cid = np.asarray(frames.can_id, dtype=np.uint32)
+    for j in range(8):
+        buf[:, col] = _HEX[(cid >> np.uint32(28 - 4 * j)) & np.uint32(0xF)]
+        col += 1
+    buf[:, col] = ord("#")
+    col += 1
+    data = np.asarray(frames.data, dtype=np.uint8)
+    buf[:, col : col + 16 : 2] = _HEX[data >> 4]
+    buf[:, col + 1 : col + 16 : 2] = _HEX[data & 0xF]
+    col += 16
+    buf[:, col:] = np.frombuffer(end, dtype=np.uint8)
+    flat = buf.reshape(-1)
+    if n_sec > 1 and (sec < 10 ** (n_sec - 1)).any():
+        flat = flat[flat != 0]
+    return flat.tobytes()
+
+
+def write_candump(
+    path: str | Path, frames: Frames, channel: str = "can0", chunk: int = 500_000
+) -> Path:
+    """Fast candump ``.log`` writer (gzip when the name ends in ``.gz``)."""
+    p = Path(path)
+    opener = gzip.open if p.suffix.lower() == ".gz" else open
+    kwargs = {"compresslevel": 6} if opener is gzip.open else {}
+    with opener(p, "wb", **kwargs) as f:
+        for i in range(0, len(frames), chunk):
+            f.write(format_candump(frames.take(slice(i, i + chunk)), channel))
+    return p
+
+
+def iter_messages(frames: Frames, channel: str = "can0") -> Iterator[can.Message]:
+    """python-can messages of a frame block (received, extended ids)."""
+    ts = frames.timestamp_us.tolist()
+    ids = frames.can_id.tolist()
+    for i in range(len(frames)):
+        yield can.Message(
+            timestamp=ts[i] / 1e6,
+            arbitration_id=ids[i],
+            is_extended_id=True,
+            is_rx=True,
+            dlc=8,
+            data=frames.data[i].tobytes(),
+            channel=channel,
+        )
+
+
+def write_log_python_can(path: str | Path, frames: Frames, channel: str = "can0") -> Path:
+    """Reference writer: python-can's ``can.Logger`` picks the format by suffix."""
+    p = Path(path)
+    with can.Logger(str(p)) as logger:
+        for msg in iter_messages(frames, channel):
+            logger.on_message_received(msg)
+    return p
+
+
+def write_log(
+    path: str | Path, frames: Frames, fmt: str | None = None, channel: str = "can0"
+) -> Path:
+    """Write a log: ``.log``/``.log.gz`` with the fast writer, ``.asc``/``.blf`` via python-can.
+
+    ``fmt`` overrides the suffix: "log", "log.gz", "asc", "blf" or "python-can" (the
+    reference writer for the suffix's format).
+    """
+    p = Path(path)
+    suffixes = [s.lower() for s in p.suffixes]
+    fmt = fmt or "".join(suffixes[-2:] if suffixes[-1:] == [".gz"] else suffixes[-1:]).lstrip(".")
+    if fmt in ("log", "log.gz"):
+        return write_candump(p, frames, channel)
+    if fmt in ("asc", "blf", "asc.gz", "python-can"):
+        return write_log_python_can(p, frames, channel)
+    raise ValueError(f"unknown log format {fmt!r} for {p}")
