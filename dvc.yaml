@@ -15,9 +15,14 @@ stages:
       - src/lib/sim/dynamics.py
       - src/lib/sim/encoding.py
       - src/lib/sim/fleet.py
+      - src/lib/sim/inputs.py
+      - src/lib/sim/operator.py
+      - src/lib/sim/planning.py
       - src/lib/sim/scenarios.py
       - src/lib/sim/sensors.py
       - src/lib/sim/sessions.py
+      - src/lib/sim/signals.py
+      - src/lib/sim/terrain.py
       - src/lib/stage.py
       - src/lib/thesis.py
     params:
@@ -78,6 +83,7 @@ stages:
       - src/lib/paths.py
       - src/lib/stage.py
       - src/lib/thesis.py
+      - src/lib/verdicts.py
       - data/decoded
     params:
       - decode.rate_hz
@@ -146,6 +152,7 @@ stages:
       - src/lib/paths.py
       - src/lib/stage.py
       - src/lib/thesis.py
+      - src/lib/verdicts.py
       - data/decoded
     params:
       - seed
@@ -172,6 +179,7 @@ stages:
     deps:
       - notebooks/05_specific.ipynb
       - src/lib/__init__.py
+      - src/lib/artifacts.py
       - src/lib/bus.py
       - src/lib/datasets.py
       - src/lib/decode.py
@@ -180,10 +188,13 @@ stages:
       - src/lib/metrics.py
       - src/lib/models.py
       - src/lib/paths.py
+      - src/lib/protocols/__init__.py
+      - src/lib/protocols/specific.py
       - src/lib/search.py
       - src/lib/stage.py
       - src/lib/thesis.py
       - src/lib/training.py
+      - src/lib/verdicts.py
       - data/decoded
       - ${mechanical.estimates_dir}
     params:
@@ -212,6 +223,7 @@ stages:
     deps:
       - notebooks/06_transfer.ipynb
       - src/lib/__init__.py
+      - src/lib/artifacts.py
       - src/lib/bus.py
       - src/lib/datasets.py
       - src/lib/decode.py
@@ -220,9 +232,12 @@ stages:
       - src/lib/metrics.py
       - src/lib/models.py
       - src/lib/paths.py
+      - src/lib/protocols/__init__.py
+      - src/lib/protocols/transfer.py
       - src/lib/stage.py
       - src/lib/thesis.py
       - src/lib/training.py
+      - src/lib/verdicts.py
       - data/decoded
       - ${mechanical.estimates_dir}
       - ${specific.model_dir}/config.json
@@ -261,6 +276,7 @@ stages:
     deps:
       - notebooks/07_classifiers.ipynb
       - src/lib/__init__.py
+      - src/lib/artifacts.py
       - src/lib/bus.py
       - src/lib/datasets.py
       - src/lib/decode.py
@@ -269,10 +285,13 @@ stages:
       - src/lib/metrics.py
       - src/lib/models.py
       - src/lib/paths.py
+      - src/lib/protocols/__init__.py
+      - src/lib/protocols/classifiers.py
       - src/lib/reliability.py
       - src/lib/stage.py
       - src/lib/thesis.py
       - src/lib/training.py
+      - src/lib/verdicts.py
       - data/decoded
       - ${mechanical.estimates_dir}
       - ${transfer.transfer_dir}

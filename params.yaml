@@ -31,7 +31,7 @@ simulate:
   n_payloads: 6 # distinct payload levels per machine, 0 kg included
   n_payloads_overrides: {L120H: 13} # fine-tuning curves need 1..12+ L120H payloads (4.3)
   include_fig34: true # the thesis's Figure 3.4 session (L60H, 3 636 kg, 3 lifts at idle)
-  scenario_weights: null # null: lib.scenarios.DEFAULT_SCENARIO_WEIGHTS
+  scenario_weights: null # null: lib.sim.planning.DEFAULT_SCENARIO_WEIGHTS
   step_hz: 500.0 # integration step of the truth model (thesis profile: 1000)
   out_hz: 250.0 # truth handed to the sensor models
   truth_hz: 40.0 # ground-truth files (data/truth), read by no later stage

@@ -53,9 +53,11 @@ def main() -> dict:
     import torch
 
     from lib import models, training
+    from lib.stage import load_params
 
-    torch.set_num_threads(2)
-    chosen = ROOT / "data" / "specific" / "config.json"
+    params = load_params(ROOT)
+    torch.set_num_threads(int(params["threads"]))
+    chosen = ROOT / params["specific"]["model_dir"] / "config.json"
     if chosen.exists():
         default_cfg = models.RegressorConfig.from_dict(json.loads(chosen.read_text())["config"])
         source = str(chosen.relative_to(ROOT))

@@ -534,3 +534,14 @@ def test_concat_sequences_keeps_every_window_and_label(tmp_path: Path) -> None:
     assert both.window_logs()["log_id"].tolist() == data.window_logs()["log_id"].tolist()
     with pytest.raises(ValueError, match="must match"):
         ds.concat_sequences(a, ds.build_sequences(index, tmp_path, SEL, length=12))
+
+
+def test_scaled_splits_scale_all_three_with_the_train_scaler(tmp_path: Path) -> None:
+    scaler, parts = scaler_fixture(tmp_path, 1000.0)
+    data, split = parts["data"], parts["split"]
+    train, val, test = ds.scaled_splits(data, split)
+    for name, got in (("train", train), ("val", val), ("test", test)):
+        expected = scaler.transform(data.subset_logs(split[name]))
+        np.testing.assert_array_equal(got.features, expected.features)
+        assert sorted(got.logs.log_id) == sorted(split[name])
+    assert len(train) + len(val) + len(test) == len(data)  # no augmentation

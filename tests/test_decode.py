@@ -551,3 +551,20 @@ def test_si_unit_from_the_name_suffix():
     assert {si_unit(f) for f in FEATURES} == {"rad", "rad/s", "rad/s2", "m/s2", "Pa"}
     with pytest.raises(ValueError, match="no unit suffix"):
         si_unit("speed")
+
+
+def test_machine_summary_per_machine() -> None:
+    index = pd.DataFrame(
+        {
+            "log_id": ["a", "b", "c"],
+            "machine": ["L60H", "L60H", "L90H"],
+            "duration_s": [1800.0, 1800.0, 360.0],
+            "weighbridge_payload_kg": [0.0, 500.0, 0.0],
+            "full_scale_load_kg": [7600.0, 7600.0, 10200.0],
+            "linkage": ["TP", "TP", "TP"],
+        }
+    )
+    table = dec.machine_summary(index)
+    assert list(table.columns) == ["logs", "hours", "payloads", "full_scale_kg", "linkage"]
+    assert table.loc["L60H", "hours"] == 1.0 and table.loc["L60H", "payloads"] == 2
+    assert table.loc["L90H", "logs"] == 1 and table.loc["L90H", "hours"] == 0.1

@@ -6,6 +6,8 @@ Stand-in for lib.datasets.SequenceData: logs of constant payload over two machin
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -13,6 +15,7 @@ import torch
 from _fakes import FakeSequences
 from torch import nn
 
+from lib import importance
 from lib.importance import COLUMNS, shuffle_importance, shuffle_permutations
 from lib.models import ReferenceLSTM
 from lib.training import predict_kg, seed_everything, train_regressor
@@ -122,3 +125,133 @@ def test_trained_reference_lstm_ranks_feature_0_first() -> None:
     increase = df.set_index("feature")["increase_kg_mean"]
     assert increase["f0_payload"] > 3 * df.attrs["baseline_mae_kg"]
     assert increase.drop("f0_payload").abs().max() < 0.1 * increase["f0_payload"]
+
+
+# --- Table 3.1 and the stage's summaries ---------------------------------------------------------
+
+CORR_FEATURES = ["positive_pressure_pa", "tilt_angle_rad", "roll_angle_rad"]
+
+
+def test_correlation_over_regular_logs_in_thesis_keys(tmp_path: Path) -> None:
+    rng = np.random.default_rng(0)
+    rows = []
+    for k, payload_kg in enumerate([0.0, 1000.0, 2000.0, 3000.0, 99_999.0]):
+        n = 50
+        table = pd.DataFrame(
+            {
+                "positive_pressure_pa": payload_kg + 100.0 * rng.standard_normal(n),
+                "tilt_angle_rad": -payload_kg / 1000.0 + 2.0 * rng.standard_normal(n),
+                "roll_angle_rad": rng.standard_normal(n),
+            }
+        )
+        table.loc[3, "roll_angle_rad"] = np.nan  # dropped sample
+        table.to_parquet(tmp_path / f"log{k}.parquet")
+        rows.append(
+            {"path": f"log{k}.parquet", "weighbridge_payload_kg": payload_kg, "calibration": k == 4}
+        )
+    logs = pd.DataFrame(rows)
+    samples = importance.payload_samples(logs, tmp_path, CORR_FEATURES)
+    assert len(samples) == 4 * 49  # calibration log and NaN rows left out
+    assert set(samples.payload_mass) == {0.0, 1000.0, 2000.0, 3000.0}
+    correlation = importance.payload_correlation(samples)
+    assert list(correlation.index) == [
+        "positive_pressure",
+        "tilt_angle",
+        "roll_angle",
+        "payload_mass",
+    ]
+    assert correlation["payload_mass"] == 1.0
+    assert correlation["positive_pressure"] == pytest.approx(
+        np.corrcoef(samples.positive_pressure_pa, samples.payload_mass)[0, 1]
+    )
+    table = importance.correlation_table(correlation)
+    assert list(table.index) == ["payload_mass", "positive_pressure", "tilt_angle", "roll_angle"]
+    assert table.loc["tilt_angle", "label"] == "Tilt angle"
+    assert table.loc["positive_pressure", "thesis"] == 0.6
+    assert table.loc["roll_angle", "difference"] == pytest.approx(
+        correlation["roll_angle"] - (-0.027)
+    )
+
+
+def per_model_rows(rows: list[tuple[int, str, float, float, float]]) -> pd.DataFrame:
+    """(train_seed, feature, increase_kg_mean, increase_kg_std, increase_pct_mean) rows."""
+    cols = ["train_seed", "feature", "increase_kg_mean", "increase_kg_std", "increase_pct_mean"]
+    return pd.DataFrame(rows, columns=cols).assign(baseline_mae_kg=lambda t: 100.0 + t.train_seed)
+
+
+def test_summarize_seeds_combines_both_spreads_and_flags() -> None:
+    per_model = per_model_rows(
+        [
+            (0, "pitch_acceleration_rad_s2", 0.2, 0.1, 0.2),
+            (0, "positive_pressure_pa", 50.0, 3.0, 50.0),
+            (0, "roll_angle_rad", 2.0, 1.0, 2.0),
+            (1, "pitch_acceleration_rad_s2", 0.4, 0.3, 0.4),
+            (1, "positive_pressure_pa", 70.0, 5.0, 70.0),
+            (1, "roll_angle_rad", -2.0, 1.0, -2.0),
+        ]
+    )
+    summary = importance.summarize_seeds(per_model)
+    assert list(summary.index) == [
+        "positive_pressure_pa",
+        "pitch_acceleration_rad_s2",
+        "roll_angle_rad",
+    ]
+    row = summary.loc["positive_pressure_pa"]
+    assert row.increase_kg == 60.0 and row.within_std == 4.0 and row.increase_pct == 60.0
+    assert row.between_models_std == pytest.approx(np.std([50.0, 70.0], ddof=1))
+    assert row.std_kg == pytest.approx(np.hypot(4.0, np.std([50.0, 70.0], ddof=1)))
+    assert summary.dispensable.to_dict() == {
+        "positive_pressure_pa": False,
+        "pitch_acceleration_rad_s2": True,
+        "roll_angle_rad": True,
+    }
+    assert summary.stable.to_dict() == {
+        "positive_pressure_pa": True,
+        "pitch_acceleration_rad_s2": True,  # 0.3 ± 0.14
+        "roll_angle_rad": False,  # 0 ± 2.8
+    }
+    keep, drop = importance.recommendation(summary, ["roll_angle_rad", "positive_pressure_pa",
+                                                     "pitch_acceleration_rad_s2"])  # fmt: skip
+    assert drop == ["pitch_acceleration_rad_s2"]
+    assert keep == ["roll_angle_rad", "positive_pressure_pa"]
+    metrics = importance.shuffling_metrics(summary)
+    assert list(metrics) == ["positive_pressure", "pitch_acceleration", "roll_angle"]
+    assert metrics["positive_pressure"] == {
+        "increase_kg": 60.0,
+        "std_kg": pytest.approx(row.std_kg),
+        "increase_pct": 60.0,
+    }
+
+
+def test_one_network_falls_back_to_the_within_network_spread() -> None:
+    per_model = per_model_rows([(0, "roll_angle_rad", 2.0, 1.0, 0.5)])
+    summary = importance.summarize_seeds(per_model)
+    assert np.isnan(summary.loc["roll_angle_rad", "between_models_std"])
+    assert summary.loc["roll_angle_rad", "std_kg"] == 1.0
+    assert summary.loc["roll_angle_rad", "stable"] and summary.loc["roll_angle_rad", "dispensable"]
+
+
+def test_shuffle_over_seeds_is_the_seeded_train_then_shuffle_loop() -> None:
+    train, val = FakeSequences(6, 40, 10, seed=1), FakeSequences(4, 30, 10, seed=2)
+    test = FakeSequences(4, 30, 10, seed=3)
+    fit = {"epochs": 1, "batch_size": 64, "lr": 1e-3, "patience": 1, "max_train_windows": 100}
+    runs = importance.shuffle_over_seeds(
+        train, val, test, [4, 5], **fit, n_repeats=1, shuffle_seeds=[0]
+    )
+    expected = []
+    for seed in (4, 5):
+        seed_everything(seed)
+        model = ReferenceLSTM(3)
+        train_regressor(model, train, val, seed=seed, progress=None, **fit)
+        expected.append(shuffle_importance(model, test, n_repeats=1, seeds=[0]))
+    assert runs.per_model.train_seed.tolist() == [4] * 3 + [5] * 3
+    pd.testing.assert_frame_equal(
+        runs.per_model[COLUMNS], pd.concat(expected, ignore_index=True)[COLUMNS]
+    )
+    baselines = [e.attrs["baseline_mae_kg"] for e in expected]
+    assert runs.per_model.baseline_mae_kg.tolist() == [baselines[0]] * 3 + [baselines[1]] * 3
+    assert runs.baseline_mae_kg == pytest.approx(np.mean(baselines))
+    assert len(runs.results) == 2 and isinstance(runs.model, ReferenceLSTM)
+    assert runs.best_val_mae_kg == pytest.approx(np.mean([r.best_val_mae_kg for r in runs.results]))
+    with pytest.raises(ValueError, match="training seed"):
+        importance.shuffle_over_seeds(train, val, test, [], **fit, n_repeats=1, shuffle_seeds=[0])

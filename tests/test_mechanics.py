@@ -332,3 +332,154 @@ def test_fit_machine_rejects_lift_without_motion():
     still["boom_angle_rad"] = STOP_RAD
     with pytest.raises(ValueError, match="degenerate"):
         mechanics.fit_machine([(lift_on_stop(0.0), 0.0), (still, 4000.0)], FS_HZ, 0.02)
+
+
+# --- the stage over a small synthetic fleet -----------------------------------------------------
+
+FLEET_FS_KG = {"M1": 5000.0, "M2": 5000.0}
+FLEET_PAYLOADS_KG = {"M1": [500.0, 1500.0, 2500.0, 3500.0, 4000.0], "M2": [2000.0]}
+STOP_MARGIN_DEG = 1.0
+WINDOW_FEATURES = ["boom_angle_rad", "positive_pressure_pa"]
+
+
+def decoded_log(mass_kg: float, phase_rad: float) -> pd.DataFrame:
+    """``lift_on_stop`` with every decoded feature and gap mask (zeros/False where unused)."""
+    from lib.decode import FEATURES
+
+    table = lift_on_stop(mass_kg, phase_rad)
+    for name in FEATURES:
+        if name not in table:
+            table[name] = 0.0
+        table[f"gap_{name}"] = False
+    return table
+
+
+@pytest.fixture(scope="module")
+def fleet(tmp_path_factory):
+    """Decoded dir + index of two machines (M2 with a single regular log: no test split)."""
+    from lib.datasets import load_index
+
+    decoded = tmp_path_factory.mktemp("decoded")
+    rows = []
+    for machine, payloads in FLEET_PAYLOADS_KG.items():
+        logs = [(0.0, True), (4800.0, True)] + [(m, False) for m in payloads]
+        for k, (mass_kg, calibration) in enumerate(logs):
+            log_id = f"{machine}_{k:02d}"
+            decoded_log(mass_kg, phase_rad=0.3 * k).to_parquet(decoded / f"{log_id}.parquet")
+            rows.append(
+                {
+                    "log_id": log_id,
+                    "machine": machine,
+                    "weighbridge_payload_kg": mass_kg,
+                    "scenario": "calibration" if calibration else f"s{k % 2}",
+                    "tags": "",
+                    "calibration": calibration,
+                    "full_scale_load_kg": FLEET_FS_KG[machine],
+                    "path": f"{log_id}.parquet",
+                }
+            )
+    pd.DataFrame(rows).to_csv(decoded / "index.csv", index=False)
+    index = load_index(decoded)
+    machines = sorted(FLEET_PAYLOADS_KG)
+    calibrations, lifts = mechanics.calibrate_machines(
+        index, decoded, machines, FS_HZ, STOP_MARGIN_DEG, n_starts=2, seed=3, fixed=None
+    )
+    return decoded, index, calibrations, lifts
+
+
+def test_calibrate_machines_fits_each_machine_from_its_lifts(fleet):
+    decoded, index, calibrations, lifts = fleet
+    assert list(calibrations) == ["M1", "M2"]
+    assert [m for _, m in lifts["M1"]] == [0.0, 4800.0]
+    for cal in calibrations.values():
+        assert cal.residual_rms_kg < 1e-3 * FULL_SCALE_KG
+        assert cal.stop_margin_rad == pytest.approx(math.radians(STOP_MARGIN_DEG))
+    table = mechanics.calibration_table(index, calibrations, lifts)
+    assert table.loc["M1", "lift payloads [kg]"] == "0, 4800"
+    assert table.loc["M2", "residual RMS [% FS]"] == pytest.approx(
+        100 * calibrations["M2"].residual_rms_kg / FLEET_FS_KG["M2"]
+    )
+    assert table.loc["M1", "lower stop [deg]"] == pytest.approx(math.degrees(STOP_RAD), abs=0.1)
+    metrics = mechanics.calibration_metrics(calibrations)
+    assert metrics["M1"]["n_samples"] == calibrations["M1"].n_samples
+    assert set(metrics["M1"]["params"]) == set(PARAM_NAMES)
+
+
+def test_parameter_table_flags_held_parameters(machine_calibration):
+    held = mechanics.fit_machine(
+        [(lift_on_stop(0.0), 0.0), (lift_on_stop(4800.0, phase_rad=1.0), 4800.0)],
+        FS_HZ, math.radians(1.0), n_starts=2, seed=1, fixed={"area_ratio": 0.6},
+    )  # fmt: skip
+    table = mechanics.parameter_table(held)
+    assert list(table.index) == list(PARAM_NAMES)
+    assert table.fixed.to_dict() == {n: n == "area_ratio" for n in PARAM_NAMES}
+    assert table.loc["area_ratio", "estimate"] == 0.6
+
+
+def test_calibrations_written_and_cleared(tmp_path, fleet):
+    _, _, calibrations, _ = fleet
+    out = tmp_path / "estimates"
+    path = mechanics.write_calibrations(out, calibrations)
+    state = json.loads(path.read_text())
+    again = mechanics.Calibration.from_dict(state["M2"])  # to_json keeps 10 decimals
+    assert again.params == pytest.approx(calibrations["M2"].params, abs=1e-9)
+    assert again.n_samples == calibrations["M2"].n_samples
+    mechanics.clear_estimates(out)
+    assert not out.exists()
+    mechanics.clear_estimates(out)  # nothing to clear is fine
+
+
+def test_calibration_traces_mark_the_fitted_samples(fleet):
+    _, _, calibrations, lifts = fleet
+    traces = mechanics.calibration_traces(lifts["M1"], calibrations["M1"], FS_HZ)
+    assert [m for _, m in traces] == [0.0, 4800.0]
+    trace = traces[1][0]
+    n_rest = int(2 * FS_HZ)
+    assert not trace.fitted[:n_rest].any() and trace.fitted.sum() == pytest.approx(
+        len(trace) - 2 * n_rest, rel=0.3
+    )
+    np.testing.assert_allclose(trace.raw_kg[trace.fitted], 4800.0, atol=0.005 * FULL_SCALE_KG)
+
+
+@pytest.fixture(scope="module")
+def estimated(fleet, tmp_path_factory):
+    decoded, index, calibrations, _ = fleet
+    out = tmp_path_factory.mktemp("estimates")
+    weighable = mechanics.estimate_logs(index, decoded, out, calibrations, FS_HZ, 0.005, 0.005, 3.0)
+    windows = mechanics.EstimateWindows(decoded, out, WINDOW_FEATURES, length=10, stride=5, seed=0)
+    return weighable, windows
+
+
+def test_estimate_logs_writes_every_log(fleet, estimated):
+    _, index, _, _ = fleet
+    weighable, windows = estimated
+    assert list(weighable.index) == index.log_id.tolist()
+    n_rest = int(2 * FS_HZ)
+    n_total = len(lift_on_stop(0.0))
+    assert weighable.weighable_pct.max() < 100.0 * (n_total - 2 * n_rest) / n_total + 1e-9
+    assert weighable.weighable_pct.min() > 0.0
+    est = mechanics.read_estimates(windows.estimates_dir, "M1_03")
+    assert est[mechanics.FEATURE_NAME].iloc[-1] == pytest.approx(1500.0, abs=0.01 * 5000.0)
+
+
+def test_estimate_windows_score_the_last_sample_of_test_windows(fleet, estimated):
+    _, index, _, _ = fleet
+    _, windows = estimated
+    test = windows.of_test(index, "M1")
+    assert set(test.log_id) == set(windows.test_logs(index, "M1").log_id)
+    assert len(set(test.log_id)) == 1  # 20 % of 5 regular logs
+    np.testing.assert_allclose(test.error_kg, test.estimate_kg - test.weighbridge_payload_kg)
+    assert test.estimate_kg.iloc[0] == 0.0  # on the stop before the first weighing: the prior
+    assert abs(test.error_kg.iloc[-1]) < 0.01 * 5000.0
+    assert windows.test_logs(index, "M2").empty
+
+
+def test_fleet_metrics_skip_machines_without_test_logs(fleet, estimated):
+    _, index, _, _ = fleet
+    _, windows = estimated
+    table, no_test = mechanics.fleet_metrics(index, ["M1", "M2"], windows)
+    assert no_test == ["M2"]
+    assert list(table.index) == ["M1"]
+    test = windows.of_test(index, "M1")
+    assert table.loc["M1", "n"] == len(test)
+    assert table.loc["M1", "mae_kg"] == pytest.approx(test.error_kg.abs().mean())

@@ -187,3 +187,14 @@ def test_metrics_by_group_equals_metrics_of_each_part():
     assert table.index.tolist() == ["a", "b"]  # sorted by MAE: a 10 kg, b 25 kg
     expect = regression_metrics([0.0, 300.0], [50.0, 300.0], 1000.0)
     assert table.loc["b"].to_dict() == pytest.approx(expect)
+
+
+def test_rows_as_floats_is_plain_json() -> None:
+    import pandas as pd
+
+    from lib.metrics import rows_as_floats
+
+    table = pd.DataFrame({"mae_kg": [1.5, 2.0], "n": [3, 4]}, index=["a", "b"])
+    out = rows_as_floats(table)
+    assert out == {"a": {"mae_kg": 1.5, "n": 3.0}, "b": {"mae_kg": 2.0, "n": 4.0}}
+    assert all(type(v) is float for row in out.values() for v in row.values())

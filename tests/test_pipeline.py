@@ -114,3 +114,22 @@ def test_parameters_cell_defaults_are_the_default_profile(name: str) -> None:
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
 def test_every_notebook_is_a_stage(path: Path) -> None:
     assert path.stem.split("_", 1)[1] in STAGES, f"{path.name} is not run by any dvc.yaml stage"
+
+
+MAX_NOTEBOOK_CODE_LINES = 100  # a stage notebook is a thin client of the library
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
+def test_notebook_is_thin_no_definitions_and_few_code_lines(path: Path) -> None:
+    """Logic lives in src/lib (tested, linted); a notebook calls it and shows the results."""
+    cells = [c for c in json.loads(path.read_text())["cells"] if c["cell_type"] == "code"]
+    source = "\n".join("".join(c["source"]) for c in cells)
+    tree = ast.parse(source)
+    defined = [
+        node.name if not isinstance(node, ast.Lambda) else "lambda"
+        for node in ast.walk(tree)
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef | ast.Lambda)
+    ]
+    assert not defined, f"{path.name} defines {defined}: move them into src/lib"
+    n_lines = sum(len("".join(c["source"]).splitlines()) for c in cells)
+    assert n_lines <= MAX_NOTEBOOK_CODE_LINES, f"{path.name} has {n_lines} code lines"

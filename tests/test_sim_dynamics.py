@@ -12,7 +12,7 @@ import pytest
 from lib.sim.checks import FS_HZ, constant_inputs
 from lib.sim.dynamics import SimulationOptions, hose_loss_pa, simulate_truth
 from lib.sim.fleet import get_machine
-from lib.sim.scenarios import ARRAY_FIELDS, SessionInputs
+from lib.sim.inputs import ARRAY_FIELDS, SessionInputs
 
 G_M_S2 = 9.81
 FLEET = ("L60H", "L90H", "L120H", "L150H", "L180H", "L220H", "L260H", "L350H")
@@ -33,7 +33,7 @@ def session(
     bss: bool = False,
     road_front_m: np.ndarray | None = None,
 ) -> SessionInputs:
-    """A stationary session on level ground at high idle (``physics_checks.constant_inputs``)."""
+    """A stationary session on level ground at high idle (``lib.sim.checks.constant_inputs``)."""
     n = int(round(duration_s * FS_HZ))
     cmd = np.full(n, lift_command) if np.isscalar(lift_command) else np.asarray(lift_command)
     extra = {} if road_front_m is None else {"road_front_m": road_front_m}

@@ -8,8 +8,9 @@ from pathlib import Path
 import can
 import pandas as pd
 import pytest
+import yaml
 
-from lib.sim import sessions
+from lib.sim import fleet, sessions
 
 TINY = {
     "machines": ["L60H"],
@@ -107,3 +108,49 @@ def test_batches_cover_every_session_once_within_the_size_limit() -> None:
         assert ids == sorted(p.log_id for p in plans)
         assert max(len(g) for g in groups) <= max(batch_size, -(-len(plans) // workers))
         assert len(groups) >= min(workers, len(plans))
+
+
+def test_parameter_names_are_the_simulate_section() -> None:
+    """The stage notebook builds its config from its parameters of these names."""
+    with (Path(__file__).resolve().parents[1] / "params.yaml").open() as handle:
+        section = yaml.safe_load(handle)["simulate"]
+    assert set(sessions.FleetConfig.parameter_names()) == set(section)
+    assert sessions.FleetConfig.from_params(section).machines == tuple(section["machines"])
+
+
+def test_sessions_per_machine_and_regular_payloads() -> None:
+    manifest = pd.DataFrame(
+        {
+            "log_id": ["L60H_0000", "L60H_0001", "L60H_0002", "L60H_0003", "L90H_0000"],
+            "machine": ["L60H", "L60H", "L60H", "L60H", "L90H"],
+            "scenario": ["calibration", "driving", "driving", "incline", "calibration"],
+            "calibration": [True, False, False, False, True],
+            "weighbridge_payload_kg": [0.0, 1000.0, 1000.0, 1500.0, 0.0],
+            "true_payload_kg": [0.0, 1005.0, 1005.0, 1490.0, 0.0],
+            "duration_s": [36.0, 90.0, 90.0, 144.0, 36.0],
+        }
+    )
+    table = sessions.sessions_per_machine(manifest, ["L90H", "L60H"])
+    assert table.index.tolist() == ["L90H", "L60H"]
+    assert table.loc["L60H", ["calibration", "driving", "incline"]].tolist() == [1, 2, 1]
+    assert table.loc["L60H", "hours"] == pytest.approx(360.0 / 3600)
+    assert table.loc["L60H", "distinct payloads"] == 2
+    payloads = sessions.regular_payloads(manifest)
+    assert payloads.log_id.tolist() == ["L60H_0001", "L60H_0002", "L60H_0003"]
+    full_scale_kg = fleet.get_machine("L60H").full_scale_load_kg
+    expected = 100 * 1490.0 / full_scale_kg
+    assert payloads[sessions.PAYLOAD_PCT_COLUMN].iloc[-1] == pytest.approx(expected)
+
+
+def test_stage_summaries_of_a_generation(generated) -> None:
+    root, report = generated
+    manifest = report.manifest
+    shown = sessions.example_sessions(manifest, root / "truth", machine="L60H")
+    assert [title.split("\n")[0] for title in shown] == sorted(manifest.scenario.unique())
+    assert all({"t_s", "boom_angle_rad"} <= set(t.columns) for t in shown.values())
+    assert not sessions.example_sessions(manifest, root / "truth", machine="L350H")
+    assert f"{len(manifest)} logs" in report.summary()
+    metrics = report.metrics(["L60H"])
+    assert metrics["machines"] == {"L60H": len(manifest)} and metrics["logs"] == len(manifest)
+    assert metrics["frames"] == int(manifest.n_frames.sum())
+    assert metrics["hours"] == pytest.approx(report.simulated_s / 3600)

@@ -74,3 +74,12 @@ def test_thesis_key_maps_every_decoded_feature() -> None:
     assert set(keys) == set(thesis.THESIS_FEATURE_NAMES) - {"payload_mass"}
     with pytest.raises(ValueError, match="counterpart"):
         thesis.thesis_key("oil_temperature_c")
+
+
+def test_feature_label_of_si_names() -> None:
+    from lib.thesis import feature_label
+
+    assert feature_label("boom_angle_rad") == "Boom angle"
+    assert feature_label("pitch_acceleration_rad_s2") == "Pitch acceleration"
+    with pytest.raises(ValueError, match="no counterpart"):
+        feature_label("engine_speed_rpm")

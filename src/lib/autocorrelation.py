@@ -8,10 +8,14 @@ its logs (concatenating logs would correlate unrelated sessions across their sea
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
+import pandas as pd
+
+from lib.thesis import THESIS_MACHINES
 
 
 @dataclass(frozen=True)
@@ -80,3 +84,58 @@ def dominant_peak_lag(acf: np.ndarray, min_lag: int = 2) -> int:
         return 0
     dominant = peaks[tail[peaks] >= 0.8 * tail[peaks].max()]
     return int(start + dominant[0])
+
+
+def pooled_by_machine(
+    index: pd.DataFrame,
+    decoded_dir: Path,
+    signal: str,
+    max_lag: int,
+    machine_order: Sequence[str] = THESIS_MACHINES,
+) -> dict[str, PooledAcf]:
+    """Pooled ACF of ``signal`` per machine over its regular (non-calibration) logs.
+
+    Machines named in ``machine_order`` come first, in that order (the thesis's fleet order for
+    the figures); any other machine follows in index order.
+    """
+    regular = index[~index.calibration]
+    pooled = {}
+    for machine, logs in regular.groupby("machine", sort=False):
+        series = (
+            pd.read_parquet(Path(decoded_dir) / path, columns=[signal])[signal].to_numpy()
+            for path in logs.path
+        )
+        pooled[machine] = pooled_acf(series, max_lag)
+    order = [m for m in machine_order if m in pooled] + [
+        m for m in pooled if m not in machine_order
+    ]
+    return {m: pooled[m] for m in order}
+
+
+def peak_table(pooled: Mapping[str, PooledAcf], rate_hz: float) -> pd.DataFrame:
+    """Per machine: dominant peak lag (0 = none), its period (s, NaN if none), the ACF there,
+    whether it lies outside the white-noise band (significant) and the number of logs."""
+    rows = []
+    for machine, result in pooled.items():
+        lag = dominant_peak_lag(result.acf)
+        rows.append(
+            {
+                "machine": machine,
+                "peak_lag": lag,
+                "period_s": lag / rate_hz if lag else np.nan,
+                "acf_at_peak": result.acf[lag] if lag else np.nan,
+                "outside_band": bool(lag and abs(result.acf[lag]) > result.band[lag]),
+                "logs": result.n_logs,
+            }
+        )
+    return pd.DataFrame(rows).set_index("machine")
+
+
+def peak_metrics(peaks: pd.DataFrame) -> dict[str, dict[str, int | float | bool]]:
+    """The stage's per-machine metrics from ``peak_table``: a machine without a peak has
+    ``peak_lag`` 0 and ``period_s`` 0.0 (JSON has no NaN)."""
+    return {
+        "peak_lag": {m: int(v) for m, v in peaks.peak_lag.items()},
+        "period_s": {m: (float(v) if np.isfinite(v) else 0.0) for m, v in peaks.period_s.items()},
+        "significant": {m: bool(v) for m, v in peaks.outside_band.items()},
+    }

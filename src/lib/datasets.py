@@ -649,3 +649,15 @@ def concat_sequences(first: SequenceData, second: SequenceData) -> SequenceData:
         feature_names=list(first.feature_names),
         logs=pd.concat([first.logs, second.logs], ignore_index=True),
     )
+
+
+def scaled_splits(
+    data: SequenceData, split: Mapping[str, Sequence[str]]
+) -> tuple[SequenceData, SequenceData, SequenceData]:
+    """Train/val/test of ``data`` by ``split`` log ids, scaled by a ``WindowScaler`` fitted on
+    the raw training windows only (no augmentation: the shuffling study of stage 03)."""
+    scaler = WindowScaler().fit(data.subset_logs(split["train"]))
+    train, val, test = (
+        scaler.transform(data.subset_logs(split[n])) for n in ("train", "val", "test")
+    )
+    return train, val, test

@@ -513,3 +513,16 @@ def decode_dataset(
     if progress:
         progress(f"{len(index)} logs decoded to {out_dir}")
     return index, bad_table
+
+
+def machine_summary(index: pd.DataFrame) -> pd.DataFrame:
+    """Per machine: logs, hours, distinct payloads, full scale and linkage of a decoded index."""
+    table = index.groupby("machine").agg(
+        logs=("log_id", "size"),
+        seconds=("duration_s", "sum"),
+        payloads=("weighbridge_payload_kg", "nunique"),
+        full_scale_kg=("full_scale_load_kg", "first"),
+        linkage=("linkage", "first"),
+    )
+    table.insert(1, "hours", table.pop("seconds") / 3600.0)
+    return table

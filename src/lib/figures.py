@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Protocol
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -161,3 +162,363 @@ def against_boom_angle(
     twin.set_ylabel("boom angle [deg]", color="C1")
     ax.legend(fontsize=7, loc="upper left")
     return twin
+
+
+# --- autocorrelation (stage 02) ----------------------------------------------------------------
+
+
+class Acf(Protocol):
+    """An ACF over lags 0..max_lag with its white-noise band (``lib.autocorrelation.PooledAcf``)."""
+
+    acf: np.ndarray
+    band: np.ndarray
+
+
+def acf_with_peak(
+    result: Acf,
+    peak_lag: int,
+    thesis_lag: int,
+    window_length: int,
+    rate_hz: float,
+    title: str,
+) -> plt.Figure:
+    """Figure 3.5: one machine's pooled ACF as stems with the white-noise band, the thesis's
+    peak, this study's (``peak_lag`` 0 = none, not drawn) and the window length."""
+    lags = np.arange(result.acf.size)
+    fig, ax = plt.subplots(figsize=(9, 3.4))
+    ax.vlines(lags, 0, result.acf, lw=1.2)
+    band_label = "95 % band (white noise)"
+    ax.fill_between(lags, -result.band, result.band, color="tab:blue", alpha=0.15, label=band_label)
+    ax.axvline(thesis_lag, color="tab:red", ls="--", lw=1, label=f"thesis: peak ≈ lag {thesis_lag}")
+    if peak_lag:
+        ax.axvline(peak_lag, color="tab:green", lw=1, label=f"this study: lag {peak_lag}")
+    ax.axvline(window_length, color="grey", ls=":", lw=1, label=f"window length {window_length}")
+    ax.set_xlabel(f"lag [samples at {rate_hz:g} Hz]")
+    ax.set_ylabel("autocorrelation")
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=8)
+    return fig
+
+
+def acf_per_machine(
+    pooled: Mapping[str, Acf], peak_lags: Mapping[str, int], thesis_lag: int
+) -> plt.Figure:
+    """Every machine's pooled ACF in a two-row grid (in ``pooled``'s order) with its dominant
+    peak (0 = none) and the thesis's."""
+    fig, axes = plt.subplots(
+        2, (len(pooled) + 1) // 2, figsize=(13, 4.6), sharex=True, sharey=True, squeeze=False
+    )
+    for ax, (machine, result) in zip(axes.flat, pooled.items(), strict=False):
+        lags = np.arange(result.acf.size)
+        lag = peak_lags[machine]
+        ax.plot(lags, result.acf, lw=1)
+        ax.fill_between(lags, -result.band, result.band, alpha=0.15)
+        if lag:
+            ax.axvline(lag, color="tab:green", lw=1)
+        ax.axvline(thesis_lag, color="tab:red", ls="--", lw=0.8)
+        ax.set_title(f"{machine}: peak lag {lag or '—'}", fontsize=9)
+    fig.supxlabel("lag [samples]", fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+# --- feature importance (stage 03) -------------------------------------------------------------
+
+
+def shuffle_bars(summary: pd.DataFrame, labels: Sequence[str], title: str) -> plt.Figure:
+    """Figure 3.6: mean MAE increase per shuffled feature (``summary.increase_kg``, error bars
+    ``summary.std_kg``), one bar per row in the summary's order, labelled ``labels``."""
+    fig, ax = plt.subplots(figsize=(8, 3.6))
+    ax.bar(range(len(summary)), summary.increase_kg, yerr=summary.std_kg, capsize=3)
+    ax.set_xticks(range(len(summary)), list(labels), rotation=35, ha="right", fontsize=8)
+    ax.set_ylabel("MAE increase [kg]")
+    ax.set_title(title, fontsize=10)
+    return fig
+
+
+# --- mechanical model (stage 04) ---------------------------------------------------------------
+
+
+def calibration_fit(traces: Sequence[tuple[pd.DataFrame, float]], title: str) -> plt.Figure:
+    """One panel per calibration lift (``lib.mechanics.calibration_traces``: ``t_s``, ``raw_kg``,
+    ``fitted``): the calibrated torque balance over time, all samples and those the fit used,
+    against the lift's known payload."""
+    heaviest_kg = max(m for _, m in traces)
+    fig, axes = plt.subplots(1, len(traces), figsize=(10, 3.2), sharey=True, squeeze=False)
+    for ax, (trace, payload) in zip(axes[0], traces, strict=True):
+        fitted = trace[trace.fitted]
+        ax.plot(trace.t_s, trace.raw_kg, lw=0.6, color="0.6", label="torque balance, all samples")
+        ax.plot(fitted.t_s, fitted.raw_kg, ".", ms=2, label="samples fitted")
+        ax.axhline(payload, color="k", lw=1, label=f"known payload {payload:.0f} kg")
+        ax.set_xlabel("time [s]")
+        ax.set_ylim(-0.2 * heaviest_kg, 1.4 * heaviest_kg)
+    axes[0, 0].set_ylabel("payload [kg]")
+    axes[0, 0].legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    return fig
+
+
+def mechanical_over_time(
+    table: pd.DataFrame,
+    estimates: pd.DataFrame,
+    estimate_column: str,
+    truth_kg: float,
+    full_scale_kg: float,
+    title: str,
+) -> plt.Figure:
+    """One log: raw torque balance where weighable, the filtered estimate, the weighbridge with
+    its ±1 % FS band and the boom angle (``against_boom_angle``)."""
+    fig, ax = plt.subplots(figsize=(10, 3.4))
+    raw = estimates.mechanical_raw_kg.where(estimates.mechanical_weighable)
+    ax.plot(estimates.t_s, raw, lw=0.5, color="0.6", label="torque balance (weighable samples)")
+    ax.plot(estimates.t_s, estimates[estimate_column], lw=1.2, label="Kalman-filtered estimate")
+    against_boom_angle(ax, table, truth_kg, full_scale_kg)
+    ax.set_ylim(-0.1 * full_scale_kg, 0.9 * full_scale_kg)
+    ax.set_title(title, fontsize=10)
+    return fig
+
+
+# --- model stages 05-07: search, curves, classifiers ------------------------------------------
+
+CLIP_NORMALIZED_ERROR = 10.0  # normalized errors (1 = 1 % of full scale) drawn up to this
+
+
+def search_trials(trials: pd.DataFrame) -> plt.Figure:
+    """Validation MAE per optuna trial (``lib.search.trials_table``); a pruned trial at the
+    epoch where Hyperband stopped it."""
+    fig, ax = plt.subplots(figsize=(8, 3.2))
+    for state, marker in (("COMPLETE", "o"), ("PRUNED", "x")):
+        t = trials[trials.state == state]
+        ax.scatter(t.number, t.value_kg.fillna(t.last_val_kg), marker=marker, label=state.lower())
+    ax.set_xlabel("trial")
+    ax.set_ylabel("validation MAE [kg]")
+    ax.set_title(
+        "Search: validation MAE per trial (pruned: where Hyperband stopped it)", fontsize=10
+    )
+    ax.legend(fontsize=8)
+    return fig
+
+
+def learning_curves(
+    histories: Mapping[int, Sequence[Mapping[str, float]]], title: str
+) -> plt.Figure:
+    """Train (dashed) and validation MAE per epoch, one pair of lines per seed
+    (``TrainResult.history`` by seed)."""
+    fig, ax = plt.subplots(figsize=(7, 3))
+    for seed, history in histories.items():
+        h = pd.DataFrame(list(history))
+        ax.plot(h.epoch, h.train_mae_kg, "--", label=f"seed {seed} train (jittered)")
+        ax.plot(h.epoch, h.val_mae_kg, label=f"seed {seed} validation (jittered)")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("MAE [kg]")
+    ax.legend(fontsize=7)
+    ax.set_title(title, fontsize=10)
+    return fig
+
+
+def estimates_over_time(
+    ax: plt.Axes,
+    t_s: np.ndarray,
+    estimate_kg: np.ndarray,
+    table: pd.DataFrame,
+    truth_kg: float,
+    full_scale_kg: float,
+    label: str,
+) -> plt.Axes:
+    """One log's estimates (dots at each window's end) against weighbridge, ±1 % FS band and
+    boom angle (``against_boom_angle``); returns the boom-angle axis."""
+    ax.plot(t_s, estimate_kg, ".", ms=1.5, label=label)
+    return against_boom_angle(ax, table, truth_kg, full_scale_kg)
+
+
+def _band(ax: plt.Axes, x: pd.Series, mean: pd.Series, sd: pd.Series, color: str) -> None:
+    """A ±1 sd band around ``mean`` (no band where sd is undefined, e.g. one seed)."""
+    ax.fill_between(x, mean - sd.fillna(0), mean + sd.fillna(0), color=color, alpha=0.15)
+
+
+def payload_curves(
+    summary: pd.DataFrame,
+    variants: Sequence[str],
+    scratch: str,
+    full_scale_kg: float,
+    machine: str,
+    n_seeds: int,
+) -> plt.Figure:
+    """Figure 4.5a: mean test MAE (± seed sd) against known payloads, per fine-tuning variant
+    and from scratch; ``summary`` indexed by (variant, payload count) with mae_kg, mae_sd."""
+    fig, ax = plt.subplots(figsize=(7.5, 3.6))
+    for k, variant in enumerate([*variants, scratch]):
+        s = summary.loc[variant]
+        is_scratch = variant == scratch
+        label = (
+            "from scratch (specific architecture)" if is_scratch else f"fine-tune: {variant} layers"
+        )
+        ax.plot(s.index, s.mae_kg, "s--" if is_scratch else "o-", color=f"C{k}", label=label)
+        _band(ax, s.index, s.mae_kg, s.mae_sd, f"C{k}")
+    ax.axhline(ONE_PCT * full_scale_kg, color="k", ls=":", lw=1, label="1 % of full scale")
+    ax.set_xlabel("distinct known payloads in the fine-tuning data")
+    ax.set_ylabel(f"{machine} test MAE [kg]")
+    ax.set_title(
+        f"Figure 4.5a: MAE against known payloads ({n_seeds} seeds, band ± 1 sd)", fontsize=10
+    )
+    ax.legend(fontsize=7)
+    return fig
+
+
+def sequence_curves(
+    summary: pd.DataFrame, variant: str, scratch: str, n_payloads: int, machine: str
+) -> plt.Figure:
+    """Figure 4.5b: mean test MAE (± seed sd) against training sequences, fine-tuned and from
+    scratch; ``summary`` indexed by (variant, fraction) with n_sequences, mae_kg, mae_sd."""
+    fig, ax = plt.subplots(figsize=(7.5, 3.4))
+    for k, v in enumerate((variant, scratch)):
+        s = summary.loc[v]
+        label = "from scratch" if v == scratch else f"fine-tune: {v}"
+        ax.plot(s.n_sequences, s.mae_kg, "o-", color=f"C{k}", label=label)
+        _band(ax, s.n_sequences, s.mae_kg, s.mae_sd, f"C{k}")
+    ax.set_xscale("log")
+    ax.set_xlabel("training sequences (jittered copies included)")
+    ax.set_ylabel(f"{machine} test MAE [kg]")
+    ax.set_title(f"Figure 4.5b: MAE against sequences at {n_payloads} known payloads", fontsize=10)
+    ax.legend(fontsize=8)
+    return fig
+
+
+def label_histograms(errors: Mapping[str, np.ndarray]) -> plt.Figure:
+    """Density of the normalized estimator error per labelled part (clipped), the allowed
+    error marked."""
+    fig, ax = plt.subplots(figsize=(7, 3))
+    for name, error in errors.items():
+        clipped = np.clip(error, 0, CLIP_NORMALIZED_ERROR)
+        ax.hist(clipped, bins=50, histtype="step", density=True, label=name)
+    ax.axvline(1, color="C3", ls="--", lw=1, label="allowed error")
+    ax.set_xlabel(
+        f"normalized estimator error (1 = 1 % of full scale; clipped at {CLIP_NORMALIZED_ERROR:g})"
+    )
+    ax.set_ylabel("density")
+    ax.set_title("Labels: the estimator's error on windows it did not see", fontsize=10)
+    ax.legend(fontsize=7)
+    return fig
+
+
+def confusion_matrices(matrices: Mapping[str, np.ndarray], title: str) -> plt.Figure:
+    """One panel per classifier (panel title -> 2x2 counts [[TN, FP], [FN, TP]], positive =
+    reliable, as ``lib.metrics.confusion_matrix``), counts written in the cells."""
+    fig, axes = plt.subplots(1, len(matrices), figsize=(11, 3.2), squeeze=False)
+    ticks = ["unreliable", "reliable"]
+    for ax, (name, cm) in zip(axes[0], matrices.items(), strict=True):
+        ax.imshow(cm, cmap="Blues")
+        for (i, j), v in np.ndenumerate(cm):
+            color = "k" if v < cm.max() / 2 else "w"
+            ax.text(j, i, f"{v:,}", ha="center", va="center", fontsize=9, color=color)
+        ax.set_xticks([0, 1], ticks)
+        ax.set_yticks([0, 1], ticks)
+        ax.set_xlabel("predicted")
+        ax.set_ylabel("true")
+        ax.set_title(name, fontsize=10)
+    fig.suptitle(title, fontsize=10)
+    return fig
+
+
+def score_against_error(
+    true_error: np.ndarray,
+    reliable_true: np.ndarray,
+    panels: Sequence[tuple[str, np.ndarray, float, bool]],
+) -> plt.Figure:
+    """Per classifier (y label, score per window, threshold, log scale): score against the
+    true normalized error (clipped), reliable windows green, others red."""
+    fig, axes = plt.subplots(1, len(panels), figsize=(11, 3.2), sharey=False, squeeze=False)
+    colors = np.where(reliable_true, "C2", "C3")
+    clipped = np.clip(true_error, 0, CLIP_NORMALIZED_ERROR)
+    for ax, (ylabel, score, threshold, log_scale) in zip(axes[0], panels, strict=True):
+        ax.scatter(clipped, score, s=2, alpha=0.3, c=colors)
+        ax.axvline(1, color="k", ls="--", lw=1)
+        ax.axhline(threshold, color="C0", lw=1)
+        ax.set_xlabel(f"true normalized error (clipped at {CLIP_NORMALIZED_ERROR:g})")
+        ax.set_ylabel(ylabel, fontsize=8)
+        if log_scale:
+            ax.set_yscale("log")
+    fig.suptitle(
+        "Error against class: score vs true error (green reliable, red not; blue line: threshold)",
+        fontsize=10,
+    )
+    return fig
+
+
+def gating_bars(gate_table: pd.DataFrame) -> plt.Figure:
+    """Coverage and 1%RER of the kept windows per gate (``lib.reliability.gate_summary`` rows;
+    nothing kept drawn as 0)."""
+    fig, ax = plt.subplots(figsize=(7, 3))
+    x = np.arange(len(gate_table))
+    rer_kept = pd.to_numeric(gate_table.rer1_pct_kept, errors="coerce").fillna(0)
+    ax.bar(x - 0.2, gate_table.coverage_pct, 0.4, label="coverage (windows kept) %")
+    ax.bar(x + 0.2, rer_kept, 0.4, label="1%RER of kept windows %")
+    ax.set_xticks(x, gate_table.index, fontsize=8)
+    ax.legend(fontsize=8)
+    ax.set_title(
+        "Gating: what each classifier keeps and how good the kept estimates are", fontsize=10
+    )
+    return fig
+
+
+def error_histogram_figure(errors_kg: np.ndarray, full_scale_kg: float, title: str) -> plt.Figure:
+    """``error_histogram`` as a figure of its own."""
+    fig, ax = plt.subplots(figsize=(7, 3.4))
+    error_histogram(ax, errors_kg, full_scale_kg)
+    ax.set_title(title, fontsize=10)
+    return fig
+
+
+def error_boxes_figure(
+    errors_kg: pd.Series, groups: pd.Series, order: Sequence[str], full_scale_kg: float, title: str
+) -> plt.Figure:
+    """``error_boxes`` as a figure of its own."""
+    fig, ax = plt.subplots(figsize=(7, 3))
+    error_boxes(ax, errors_kg, groups, order, full_scale_kg)
+    ax.set_title(title, fontsize=10)
+    return fig
+
+
+def estimates_over_time_figure(
+    t_s: np.ndarray,
+    estimate_kg: np.ndarray,
+    table: pd.DataFrame,
+    truth_kg: float,
+    full_scale_kg: float,
+    label: str,
+    title: str,
+) -> plt.Figure:
+    """``estimates_over_time`` as a wide figure of its own."""
+    fig, ax = plt.subplots(figsize=(10, 3.4))
+    estimates_over_time(ax, t_s, estimate_kg, table, truth_kg, full_scale_kg, label)
+    ax.set_title(title, fontsize=10)
+    return fig
+
+
+# --- simulator (stage 00) ------------------------------------------------------------------------
+
+
+def payload_boxes(
+    table: pd.DataFrame, column: str, by: str = "machine", title: str = ""
+) -> plt.Figure:
+    """Box plot of ``column`` per ``by`` group (e.g. the payloads of each machine's sessions)."""
+    ax = table.boxplot(column=column, by=by, figsize=(8, 3), grid=False)
+    ax.set_title(title)
+    ax.figure.suptitle("")  # pandas titles the figure "Boxplot grouped by ..."
+    return ax.figure
+
+
+def static_head_pressure(table: pd.DataFrame) -> plt.Figure:
+    """Simulated against physics.md static head pressure per machine (rows), empty and at rated
+    payload: columns ``"<load> MPa"`` and ``"<load> MPa (physics.md)"`` for load empty, full."""
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.2))
+    x = np.arange(len(table))
+    for ax, load in zip(axes, ["empty", "full"], strict=True):
+        ax.bar(x - 0.2, table[f"{load} MPa"], 0.4, label="simulated")
+        ax.bar(x + 0.2, table[f"{load} MPa (physics.md)"], 0.4, label="physics.md")
+        ax.set_xticks(x, table.index, fontsize=8)
+        ax.set_ylabel("MPa")
+        ax.set_title(f"static head pressure, boom level, {load}", fontsize=10)
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    return fig

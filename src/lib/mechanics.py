@@ -38,6 +38,7 @@ held fixed. Standard errors treat the 40 Hz samples as independent, so they are 
 from __future__ import annotations
 
 import math
+import shutil
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -47,7 +48,8 @@ import pandas as pd
 from filterpy.kalman import KalmanFilter
 from scipy.optimize import least_squares
 
-from lib.datasets import LOWERING_THRESHOLD_RAD_S, lowering_mask
+from lib.datasets import LOWERING_THRESHOLD_RAD_S, build_sequences, lowering_mask, split_logs
+from lib.metrics import regression_metrics
 
 G_M_S2 = 9.81
 REQUIRED_COLUMNS: tuple[str, ...] = (
@@ -588,3 +590,204 @@ def calibration_lifts(
         path = Path(decoded_dir) / str(row.get("path") or f"{row['log_id']}.parquet")
         out.append((pd.read_parquet(path), float(row["weighbridge_payload_kg"])))
     return out
+
+
+# --- The stage over the whole fleet: calibrate, estimate every log, evaluate on test windows -----
+
+Lifts = list[tuple[pd.DataFrame, float]]  # calibration lifts as (decoded table, payload kg)
+
+
+def calibrate_machines(
+    index: pd.DataFrame,
+    decoded_dir: Path,
+    machines: Sequence[str],
+    rate_hz: float,
+    stop_margin_deg: float,
+    n_starts: int,
+    seed: int,
+    fixed: Mapping[str, float] | None,
+) -> tuple[dict[str, Calibration], dict[str, Lifts]]:
+    """Each machine calibrated from its own two lifts (``fit_machine``, samples within
+    ``stop_margin_deg`` of the lower end stop left out), in ``machines`` order; also returns the
+    lifts (for the calibration table and figure)."""
+    margin_rad = math.radians(stop_margin_deg)
+    calibrations, lifts_by_machine = {}, {}
+    for name in machines:
+        lifts = calibration_lifts(index, decoded_dir, name)
+        calibrations[name] = fit_machine(
+            lifts, rate_hz, margin_rad, n_starts=n_starts, seed=seed, fixed=fixed
+        )
+        lifts_by_machine[name] = lifts
+    return calibrations, lifts_by_machine
+
+
+def calibration_table(
+    index: pd.DataFrame, calibrations: Mapping[str, Calibration], lifts: Mapping[str, Lifts]
+) -> pd.DataFrame:
+    """One row per machine: lift payloads, samples fitted, residual RMS (kg and % of the
+    machine's full scale) and the lower end stop (deg)."""
+    rows = []
+    for name, cal in calibrations.items():
+        full_scale = float(index.loc[index.machine == name, "full_scale_load_kg"].iloc[0])
+        rows.append(
+            {
+                "machine": name,
+                "lift payloads [kg]": ", ".join(f"{m:.0f}" for _, m in lifts[name]),
+                "samples fitted": cal.n_samples,
+                "residual RMS [kg]": cal.residual_rms_kg,
+                "residual RMS [% FS]": 100 * cal.residual_rms_kg / full_scale,
+                "lower stop [deg]": math.degrees(cal.lower_stop_rad),
+            }
+        )
+    return pd.DataFrame(rows).set_index("machine")
+
+
+def parameter_table(calibration: Calibration) -> pd.DataFrame:
+    """The fitted parameters with their (optimistic, Jacobian) standard errors; held ones
+    flagged ``fixed``."""
+    return pd.DataFrame(
+        {"estimate": calibration.params, "std. error (Jacobian)": calibration.std_errors}
+    ).assign(fixed=lambda t: t.index.isin(calibration.fixed))
+
+
+def clear_estimates(estimates_dir: Path) -> None:
+    """Remove the estimates folder: a stale estimate of a removed log must not survive."""
+    if Path(estimates_dir).exists():
+        shutil.rmtree(estimates_dir)
+
+
+def write_calibrations(estimates_dir: Path, calibrations: Mapping[str, Calibration]) -> Path:
+    """Every machine's calibration as ``estimates_dir/CALIBRATION_FILE`` (JSON)."""
+    estimates_dir = Path(estimates_dir)
+    estimates_dir.mkdir(parents=True, exist_ok=True)
+    path = estimates_dir / CALIBRATION_FILE
+    path.write_text(pd.Series({k: c.to_dict() for k, c in calibrations.items()}).to_json(indent=2))
+    return path
+
+
+def estimate_logs(
+    index: pd.DataFrame,
+    decoded_dir: Path,
+    estimates_dir: Path,
+    calibrations: Mapping[str, Calibration],
+    rate_hz: float,
+    process_fraction_per_sqrt_s: float,
+    min_measurement_fraction: float,
+    gate_sigma: float,
+) -> pd.DataFrame:
+    """Estimate every log of ``index`` with its machine's calibration and write it
+    (``write_estimates``); returns each log's share of weighable samples (``weighable_pct``).
+
+    The filter starts at 0 kg with a prior std of the machine's full scale."""
+    rows = []
+    for row in index.itertuples():
+        table = pd.read_parquet(Path(decoded_dir) / row.path)
+        cal = calibrations[row.machine]
+        kalman = KalmanPayload.from_calibration(
+            cal,
+            row.full_scale_load_kg,
+            process_fraction_per_sqrt_s,
+            min_measurement_fraction,
+            gate_sigma,
+        )
+        est = estimate_log(
+            cal, kalman, table, rate_hz, prior_kg=0.0, prior_std_kg=row.full_scale_load_kg
+        )
+        write_estimates(estimates_dir, row.log_id, est)
+        rows.append({"log_id": row.log_id, "weighable_pct": 100 * est.mechanical_weighable.mean()})
+    return pd.DataFrame(rows).set_index("log_id")
+
+
+@dataclass(frozen=True)
+class EstimateWindows:
+    """Where the mechanical model is evaluated: the last sample of every window of the deep
+    models' window builder (lowering excluded, same log split as stages 03 and 05)."""
+
+    decoded_dir: Path
+    estimates_dir: Path
+    features: Sequence[str]
+    length: int
+    stride: int
+    seed: int  # of the log split
+
+    def of_logs(self, logs: pd.DataFrame) -> pd.DataFrame:
+        """One row per window of ``logs``: its log's columns, the filtered estimate at its last
+        sample (``estimate_kg``) and ``error_kg`` = estimate - weighbridge."""
+        data = build_sequences(
+            logs,
+            self.decoded_dir,
+            self.features,
+            length=self.length,
+            stride=self.stride,
+            extra_features=load_feature(self.estimates_dir, logs.log_id.tolist()),
+        )
+        last = data.starts + data.length - 1
+        col = data.feature_names.index(FEATURE_NAME)
+        columns = ["log_id", "machine", "scenario", "weighbridge_payload_kg", "full_scale_load_kg"]
+        return data.window_logs()[columns].assign(
+            estimate_kg=data.features[last, col].astype(float),
+            error_kg=lambda t: t.estimate_kg - t.weighbridge_payload_kg,
+        )
+
+    def test_logs(self, index: pd.DataFrame, machine: str) -> pd.DataFrame:
+        """The index rows of ``machine``'s test logs (empty when its split has none)."""
+        split = split_logs(index[index.machine == machine], seed=self.seed)
+        return index[index.log_id.isin(split["test"])]
+
+    def of_test(self, index: pd.DataFrame, machine: str) -> pd.DataFrame:
+        """``of_logs`` of ``machine``'s test logs."""
+        return self.of_logs(self.test_logs(index, machine))
+
+
+def fleet_metrics(
+    index: pd.DataFrame, machines: Sequence[str], windows: EstimateWindows
+) -> tuple[pd.DataFrame, list[str]]:
+    """``regression_metrics`` of each machine's test windows (its own calibration and full
+    scale), one row per machine; and the machines with no test log (not evaluated)."""
+    rows, no_test = {}, []
+    for name in machines:
+        logs = windows.test_logs(index, name)
+        if logs.empty:
+            no_test.append(name)
+            continue
+        t = windows.of_logs(logs)
+        full_scale_kg = float(t.full_scale_load_kg.iloc[0])
+        rows[name] = regression_metrics(t.weighbridge_payload_kg, t.estimate_kg, full_scale_kg)
+    return pd.DataFrame(rows).T, no_test
+
+
+def calibration_traces(
+    lifts: Lifts, calibration: Calibration, rate_hz: float
+) -> list[tuple[pd.DataFrame, float]]:
+    """Per calibration lift, with its known payload: time ``t_s``, the calibrated torque balance
+    ``raw_kg`` on every sample and ``fitted``, whether the fit used the sample (the figure of
+    the calibration, so a reader sees what the fit saw)."""
+    if calibration.lower_stop_rad is None:
+        raise ValueError("calibration has no lower end stop; fit it with fit_machine")
+    traces = []
+    for table, payload_kg in lifts:
+        used = calibration_samples(
+            table, calibration.lower_stop_rad, calibration.stop_margin_rad, rate_hz
+        ).index
+        trace = pd.DataFrame(
+            {
+                "t_s": table["t_s"].to_numpy(float),
+                "raw_kg": calibration.predict_kg(table),
+                "fitted": table.index.isin(used),
+            }
+        )
+        traces.append((trace, payload_kg))
+    return traces
+
+
+def calibration_metrics(calibrations: Mapping[str, Calibration]) -> dict[str, dict[str, object]]:
+    """The stage's ``calibration`` metrics: residual RMS, samples fitted and parameters."""
+    return {
+        name: {"residual_rms_kg": c.residual_rms_kg, "n_samples": c.n_samples, "params": c.params}
+        for name, c in calibrations.items()
+    }
+
+
+def read_estimates(estimates_dir: Path, log_id: str) -> pd.DataFrame:
+    """One log's estimates as ``write_estimates`` wrote them."""
+    return pd.read_parquet(Path(estimates_dir) / f"{log_id}.parquet")

@@ -200,3 +200,8 @@ def metrics_by(
         for key, part in frame.groupby(group, sort=True)
     }
     return pd.DataFrame(rows).T.sort_values("mae_kg")
+
+
+def rows_as_floats(table: pd.DataFrame) -> dict[str, dict[str, float]]:
+    """A metrics table (e.g. ``metrics_by``) as ``{row: {column: float}}`` for a metrics JSON."""
+    return {str(key): {k: float(v) for k, v in row.items()} for key, row in table.iterrows()}

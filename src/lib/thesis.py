@@ -254,3 +254,8 @@ def thesis_key(feature: str) -> str:
     if key not in THESIS_FEATURE_NAMES:
         raise ValueError(f"{feature!r} has no counterpart among the thesis's features")
     return key
+
+
+def feature_label(feature: str) -> str:
+    """The thesis's label of one of our SI feature names (``boom_angle_rad`` -> ``Boom angle``)."""
+    return THESIS_FEATURE_NAMES[thesis_key(feature)]

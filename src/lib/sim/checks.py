@@ -9,14 +9,16 @@ driving, and the energy balance of a lift. Nothing here feeds back into the simu
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+import pandas as pd
 
-from lib.sim import dynamics, fleet, scenarios
+from lib.sim import dynamics, fleet, terrain
 from lib.sim.fleet import Machine
-from lib.sim.scenarios import SessionInputs
+from lib.sim.inputs import SessionInputs
 
 FS_HZ = 100.0
 DRIVING_SPEED_M_S = 3.0  # 10.8 km/h: above the BSS AUTO threshold of 9.5 km/h (physics.md)
@@ -100,7 +102,7 @@ def driving_inputs(
     """Driving straight at constant speed over a rough road, boom held at carry height."""
     n = int(round(duration_s * FS_HZ))
     distance = np.arange(n) / FS_HZ * DRIVING_SPEED_M_S
-    front, rear = scenarios.road_profile(distance, machine.wheelbase_m, np.random.default_rng(seed))
+    front, rear = terrain.road_profile(distance, machine.wheelbase_m, np.random.default_rng(seed))
     return constant_inputs(
         machine,
         duration_s,
@@ -258,3 +260,84 @@ def fleet_checks(names: Sequence[str]) -> dict[str, dict]:
 PHYSICS_MD_BSS_PERIOD_S = 1.25  # L120H-class; the thesis's ACF peak at lag 50 at 40 Hz
 PHYSICS_MD_RAISE_TIME_S = (5.0, 6.5)  # full raise, loaded, high idle [L/M]
 PHYSICS_MD_DRIVING_RIPPLE_PCT = (10.0, 30.0)  # dp/p ~ vertical bucket accel / g, 1-3 m/s2 [L]
+
+
+# --------------------------------------------------------------------------- stage summaries
+
+
+def validation_table(results: Mapping[str, dict], names: Sequence[str]) -> pd.DataFrame:
+    """``fleet_checks`` results next to physics.md's static head pressures, one row per machine
+    (index ``machine``, in ``names`` order)."""
+    rows = []
+    for name in names:
+        reference = fleet.reference_static_head_pressure_mpa(name)
+        rows.append(
+            {
+                "machine": name,
+                "empty MPa": results["static_head_pressure_mpa"][name]["empty"],
+                "empty MPa (physics.md)": reference["empty"],
+                "full MPa": results["static_head_pressure_mpa"][name]["full"],
+                "full MPa (physics.md)": reference["full"],
+                "physics.md row": "tabulated" if reference["tabulated"] else "interpolated",
+                "BSS period s": results["bss_period_s"][name],
+                "BSS cycles with friction": results["bss_cycles_with_friction"][name],
+                "bump response deg": results["bss_amplitude_deg"][name]["friction"],
+                "bump response deg (no friction)": results["bss_amplitude_deg"][name][
+                    "frictionless"
+                ],
+                "raise time s": results["raise_time_s"][name],
+                "ripple % BSS on": results["driving_ripple_pct"][name]["bss_on"],
+                "ripple % BSS off": results["driving_ripple_pct"][name]["bss_off"],
+            }
+        )
+    return pd.DataFrame(rows).set_index("machine")
+
+
+def _span(values: pd.Series) -> tuple[float, float]:
+    return float(values.min()), float(values.max())
+
+
+def findings(validation: pd.DataFrame, machine: str = "L120H") -> dict[str, Any]:
+    """What the stage's findings quote: fleet (min, max) of each checked quantity (deviations
+    from physics.md in %), ``machine``'s raise time (the first row's if absent) and whether it
+    lies in physics.md's range, and physics.md's reference figures."""
+    row = validation.loc[machine] if machine in validation.index else validation.iloc[0]
+    raise_low, raise_high = PHYSICS_MD_RAISE_TIME_S
+    return {
+        "empty_deviation_pct": _span(
+            100 * (validation["empty MPa"] / validation["empty MPa (physics.md)"] - 1)
+        ),
+        "full_deviation_pct": _span(
+            100 * (validation["full MPa"] / validation["full MPa (physics.md)"] - 1)
+        ),
+        "bss_period_s": _span(validation["BSS period s"]),
+        "bump_deg": _span(validation["bump response deg"]),
+        "bump_frictionless_deg": _span(validation["bump response deg (no friction)"]),
+        "cycles_with_friction": _span(validation["BSS cycles with friction"]),
+        "raise_time_s": _span(validation["raise time s"]),
+        "ripple_bss_on_pct": _span(validation["ripple % BSS on"]),
+        "ripple_bss_off_pct": _span(validation["ripple % BSS off"]),
+        "machine_raise_time_s": float(row["raise time s"]),
+        "machine_raise_inside": bool(raise_low <= row["raise time s"] <= raise_high),
+        "reference_bss_period_s": PHYSICS_MD_BSS_PERIOD_S,
+        "reference_raise_time_s": PHYSICS_MD_RAISE_TIME_S,
+        "reference_ripple_pct": PHYSICS_MD_DRIVING_RIPPLE_PCT,
+    }
+
+
+def energy_residuals(names: Sequence[str]) -> dict[str, dict[str, float]]:
+    """``energy_residual_fraction`` lossless and with losses for every ``len(names) // 3``-th
+    machine of ``names``: three to five machines spread over the sizes (all of fewer than three),
+    since the balance does not depend on size and the runs are not free."""
+    return {
+        name: {
+            "lossless": energy_residual_fraction(fleet.get_machine(name), lossless=True),
+            "with_losses": energy_residual_fraction(fleet.get_machine(name), lossless=False),
+        }
+        for name in names[:: max(1, len(names) // 3)]
+    }
+
+
+def energy_table(energy: Mapping[str, Mapping[str, float]]) -> pd.DataFrame:
+    """``energy_residuals`` for a reader: one row per machine, residuals in % of the work in."""
+    return pd.DataFrame(energy).T.map(lambda v: f"{100 * v:.3f} %")

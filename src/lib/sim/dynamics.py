@@ -100,7 +100,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lib.sim.fleet import Machine
-from lib.sim.scenarios import ARRAY_FIELDS, SessionInputs
+from lib.sim.inputs import ARRAY_FIELDS, SessionInputs
 
 GRAVITY_M_S2 = 9.81
 P_ATM_PA = 1.0e5

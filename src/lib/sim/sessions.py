@@ -1,9 +1,9 @@
 """Generate the simulated fleet's weighing sessions as raw CAN logs (the ``simulate`` stage).
 
-Plans (``lib.sim.scenarios``) -> truth (``lib.sim.dynamics``) -> sensor streams
-(``lib.sim.sensors``) -> frames (``lib.sim.encoding``) and log files (``lib.bus``). Sessions are integrated in batches and written one file
-each as soon as a batch is done, so memory stays bounded however large the fleet is; batches
-run in parallel worker processes.
+Plans (``lib.sim.planning``) -> truth (``lib.sim.dynamics``) -> sensor streams
+(``lib.sim.sensors``) -> frames (``lib.sim.encoding``) and log files (``lib.bus``). Sessions
+are integrated in batches and written one file each as soon as a batch is done, so memory stays
+bounded however large the fleet is; batches run in parallel worker processes.
 
 Outputs, under ``raw_dir`` (what a real machine would give, read by the decode stage):
 ``logs/<log_id>.<suffix>``, ``fleet.dbc``, ``manifest.csv`` and ``machines.csv``; under
@@ -26,7 +26,7 @@ import numpy as np
 import pandas as pd
 
 from lib import bus
-from lib.sim import dynamics, encoding, fleet, scenarios, sensors
+from lib.sim import dynamics, encoding, fleet, planning, sensors
 
 LOG_SUFFIXES = (".log", ".log.gz", ".asc", ".blf")
 EPOCH_START_S = 1_700_000_000.0  # 2023-11-14: where the first machine's first log starts
@@ -92,6 +92,11 @@ class FleetConfig:
             raise ValueError("truth_hz must be positive and at most out_hz")
 
     @classmethod
+    def parameter_names(cls) -> tuple[str, ...]:
+        """The keys of the ``simulate`` section, also the stage notebook's parameter names."""
+        return tuple(cls.__dataclass_fields__)
+
+    @classmethod
     def from_params(cls, section: Mapping[str, Any]) -> FleetConfig:
         """Build from the ``simulate`` section of ``params.yaml`` (unknown keys are an error)."""
         known = set(cls.__dataclass_fields__)
@@ -114,12 +119,12 @@ class FleetConfig:
         return int(self.n_payloads_overrides.get(machine, self.n_payloads))
 
 
-def plan_sessions(config: FleetConfig, seed: int) -> list[scenarios.SessionPlan]:
-    """Every session of the fleet, in machine order; per machine, as ``scenarios.plan_fleet``."""
-    plans: list[scenarios.SessionPlan] = []
+def plan_sessions(config: FleetConfig, seed: int) -> list[planning.SessionPlan]:
+    """Every session of the fleet, in machine order; per machine, as ``planning.plan_fleet``."""
+    plans: list[planning.SessionPlan] = []
     for name in config.machines:
         plans.extend(
-            scenarios.plan_fleet(
+            planning.plan_fleet(
                 [name],
                 hours_per_machine=config.hours_for(name),
                 session_s=config.session_s,
@@ -132,7 +137,7 @@ def plan_sessions(config: FleetConfig, seed: int) -> list[scenarios.SessionPlan]
     return plans
 
 
-def start_epochs_s(plans: Sequence[scenarios.SessionPlan]) -> dict[str, float]:
+def start_epochs_s(plans: Sequence[planning.SessionPlan]) -> dict[str, float]:
     """Deterministic wall-clock start of each log: machines one after another, sessions in order."""
     starts: dict[str, float] = {}
     clock = EPOCH_START_S
@@ -143,8 +148,8 @@ def start_epochs_s(plans: Sequence[scenarios.SessionPlan]) -> dict[str, float]:
 
 
 def batches(
-    plans: Sequence[scenarios.SessionPlan], batch_size: int, workers: int = 1
-) -> list[list[scenarios.SessionPlan]]:
+    plans: Sequence[planning.SessionPlan], batch_size: int, workers: int = 1
+) -> list[list[planning.SessionPlan]]:
     """Sessions of any machines grouped for vectorized integration.
 
     A batch costs about (its longest session) x (per-step overhead), nearly whatever its width,
@@ -171,7 +176,7 @@ def truth_table(truth: Mapping[str, np.ndarray], out_hz: float, truth_hz: float)
 
 @dataclass(frozen=True)
 class _BatchJob:
-    plans: list[scenarios.SessionPlan]
+    plans: list[planning.SessionPlan]
     config: FleetConfig
     raw_dir: Path
     truth_dir: Path
@@ -247,6 +252,27 @@ class GenerationReport:
         """Simulated seconds per wall-clock second for the whole generation."""
         return self.simulated_s / self.wall_s
 
+    def summary(self) -> str:
+        """One line for a reader: logs, simulated hours, wall time, speed, frames."""
+        manifest = self.manifest
+        return (
+            f"{len(manifest)} logs, {self.simulated_s / 3600:.2f} h simulated in "
+            f"{self.wall_s:.1f} s ({self.realtime_factor:.0f}x real time), "
+            f"{manifest.n_frames.sum() / 1e6:.1f} M frames"
+        )
+
+    def metrics(self, machines: Sequence[str]) -> dict[str, Any]:
+        """The generation's part of the stage metrics: logs per machine, hours, logs, frames and
+        the realtime factor (wall clock, so it varies between runs)."""
+        manifest = self.manifest
+        return {
+            "machines": manifest.groupby("machine").size().reindex(list(machines)).to_dict(),
+            "hours": self.simulated_s / 3600,
+            "logs": len(manifest),
+            "frames": int(manifest.n_frames.sum()),
+            "realtime_factor": self.realtime_factor,
+        }
+
 
 def machine_table(names: Sequence[str]) -> pd.DataFrame:
     """The machine facts later stages need (a user supplies the same table for real machines)."""
@@ -315,3 +341,49 @@ def generate(
 def _report(progress: Callable[[str], None] | None, done: int, total: int, started: float) -> None:
     if progress:
         progress(f"  batch {done}/{total} done after {time.perf_counter() - started:.1f} s")
+
+
+# --------------------------------------------------------------------------- stage summaries
+
+
+PAYLOAD_PCT_COLUMN = "payload % of full scale"
+EXAMPLE_MACHINE = "L120H"  # the thesis's focus machine: one session per scenario is shown
+
+
+def sessions_per_machine(manifest: pd.DataFrame, machines: Sequence[str]) -> pd.DataFrame:
+    """Sessions per machine and scenario, the hours and the distinct weighbridge payloads of the
+    regular (non-calibration) sessions; rows in ``machines`` order."""
+    table = manifest.pivot_table(
+        index="machine", columns="scenario", values="log_id", aggfunc="count", fill_value=0
+    ).reindex(list(machines))
+    table["hours"] = manifest.groupby("machine").duration_s.sum().reindex(table.index) / 3600
+    table["distinct payloads"] = (
+        manifest[~manifest.calibration].groupby("machine").weighbridge_payload_kg.nunique()
+    )
+    return table
+
+
+def regular_payloads(manifest: pd.DataFrame) -> pd.DataFrame:
+    """The regular sessions with their true payload as a share of the machine's full scale
+    (column ``PAYLOAD_PCT_COLUMN``)."""
+    payloads = manifest[~manifest.calibration].copy()
+    full_scale_kg = payloads.machine.map(lambda name: fleet.get_machine(name).full_scale_load_kg)
+    payloads[PAYLOAD_PCT_COLUMN] = 100 * payloads.true_payload_kg / full_scale_kg
+    return payloads
+
+
+def example_sessions(
+    manifest: pd.DataFrame, truth_dir: Path, machine: str = EXAMPLE_MACHINE
+) -> dict[str, pd.DataFrame]:
+    """True signals of ``machine``'s first session per scenario and of every ``fig34`` session,
+    keyed by a title "<scenario>\n<log_id>, <weighbridge> kg"."""
+    shown: dict[str, str] = {}
+    for scenario, group in manifest[manifest.machine == machine].groupby("scenario", sort=True):
+        row = group.iloc[0]
+        shown[f"{scenario}\n{row.log_id}, {row.weighbridge_payload_kg:.0f} kg"] = row.log_id
+    for row in manifest[manifest.scenario == "fig34"].itertuples():
+        shown[f"fig34\n{row.log_id}, {row.weighbridge_payload_kg:.0f} kg"] = row.log_id
+    return {
+        title: pd.read_parquet(Path(truth_dir) / f"{log_id}.parquet")
+        for title, log_id in shown.items()
+    }

@@ -1,0 +1,304 @@
+"""Stage 05 (thesis 3.2): the specific model of one machine.
+
+``architecture_search`` runs the optuna search (``lib.search``) on the jittered training and
+validation windows; ``train_over_seeds`` trains the chosen architecture once per seed and keeps
+the seed of lowest *validation* MAE (``SeedRuns.chosen``), scoring every seed on test;
+``mechanical_same_windows`` scores the mechanical estimate (stage 04) on the very test windows;
+``mechanical_ablation`` retrains the same architecture and seeds without that feature (5.1);
+``findings`` judges the thesis's claims (``lib.verdicts``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+import optuna
+import pandas as pd
+import torch
+
+from lib import datasets, decode, mechanics, metrics, models, search, thesis, training, verdicts
+from lib.datasets import SequenceData, WindowScaler
+from lib.protocols import Jitter, LogWindows, ScaledSplits, TrainSettings
+
+REPORTED_METRICS = ("mae_kg", "mape_pct", "mape_max_pct", "rer1_pct")  # per seed, in the metrics
+
+
+@dataclass
+class SearchOutcome:
+    """The architecture search: its study, one row per trial (best first) and the choice."""
+
+    study: optuna.Study
+    trials: pd.DataFrame  # lib.search.trials_table
+    config: models.RegressorConfig
+    lr: float
+
+    @property
+    def chosen_trial(self) -> int:
+        """Number of the trial whose architecture was chosen (lowest validation MAE)."""
+        return int(self.trials.number.iloc[0])
+
+    @property
+    def n_pruned(self) -> int:
+        """Trials Hyperband stopped early."""
+        return int((self.trials.state == "PRUNED").sum())
+
+    def config_table(self) -> pd.Series:
+        """The chosen architecture's actual layer widths and options."""
+        return pd.Series(self.config.scaled().to_dict())
+
+
+def architecture_search(
+    splits: ScaledSplits,
+    length: int,
+    base: models.RegressorConfig,
+    *,
+    storage_url: str,
+    seed: int,
+    n_trials: int,
+    min_epochs: int,
+    max_epochs: int,
+    batch_size: int,
+    max_train_windows: int | None,
+    default_lr: float,
+    device: torch.device | str | None = None,
+) -> SearchOutcome:
+    """Random search + Hyperband (``lib.search``) over ``base``'s search space; the best
+    complete trial's architecture and learning rate (``default_lr`` if it has none)."""
+    study = search.make_study("specific", storage_url, seed, min_epochs, max_epochs)
+    objective = search.make_objective(
+        splits.train,
+        splits.val,
+        splits.n_features,
+        length,
+        base,
+        epochs=max_epochs,
+        batch_size=batch_size,
+        patience=max_epochs,
+        seed=seed,
+        max_train_windows=max_train_windows,
+        device=device,
+    )
+    search.run_search(study, objective, n_trials)
+    trials = search.trials_table(study)
+    config, kwargs = search.best_config(study)
+    return SearchOutcome(study, trials, config, kwargs.get("lr", default_lr))
+
+
+@dataclass
+class SeedRun:
+    """One training seed: the trained model, its training run and its test scores."""
+
+    seed: int
+    model: models.PayloadRegressor
+    result: training.TrainResult
+    pred_kg: np.ndarray  # test windows
+    scores: dict[str, float]  # lib.metrics.regression_metrics on the test windows
+
+
+@dataclass
+class SeedRuns:
+    """The same architecture trained once per seed on the same windows."""
+
+    runs: list[SeedRun]
+
+    @property
+    def chosen(self) -> SeedRun:
+        """The run of lowest validation MAE (first on ties): chosen by validation, never test."""
+        return min(self.runs, key=lambda r: r.result.best_val_mae_kg)
+
+    @property
+    def seeds(self) -> list[int]:
+        """The training seeds, in training order."""
+        return [r.seed for r in self.runs]
+
+    def per_seed(self) -> pd.DataFrame:
+        """Test scores, one row per seed (index ``seed``)."""
+        return pd.DataFrame([{"seed": r.seed, **r.scores} for r in self.runs]).set_index("seed")
+
+    def table(self) -> pd.DataFrame:
+        """Test scores with each seed's best validation MAE and epoch."""
+        return (
+            self.per_seed()[list(REPORTED_METRICS)]
+            .assign(
+                best_val_mae_kg=[r.result.best_val_mae_kg for r in self.runs],
+                best_epoch=[r.result.best_epoch for r in self.runs],
+            )
+            .round(2)
+        )
+
+    def mae_kg(self) -> list[float]:
+        """Test MAE per seed."""
+        return [r.scores["mae_kg"] for r in self.runs]
+
+    def per_seed_metrics(self) -> dict[str, dict[str, float]]:
+        """The ``per_seed`` entry of the stage's metrics."""
+        return {
+            str(s): {k: float(r[k]) for k in REPORTED_METRICS}
+            for s, r in self.per_seed().iterrows()
+        }
+
+    def mean_scores(self) -> dict[str, float]:
+        """Mean test scores over the seeds (the ``without_mechanical`` entry)."""
+        return {k: float(v) for k, v in self.per_seed().mean().items()}
+
+    def sequences_per_s(self) -> float:
+        """Mean training throughput over the seeds (wall clock: varies between runs)."""
+        return float(np.mean([r.result.sequences_per_s for r in self.runs]))
+
+
+def train_over_seeds(
+    splits: ScaledSplits,
+    config: models.RegressorConfig,
+    settings: TrainSettings,
+    seeds: Sequence[int],
+    full_scale_kg: float,
+    label: str = "seed",
+) -> SeedRuns:
+    """Per seed: seed everything, build ``config``, train (early stopping on validation) and
+    score the test windows (thesis 4.2's final training)."""
+    runs = []
+    for seed in seeds:
+        print(f"-- {label} {seed}")
+        training.seed_everything(seed)
+        model = models.PayloadRegressor(config, splits.n_features, splits.train.length)
+        result = settings.fit(model, splits.train, splits.val, seed)
+        pred = training.predict_kg(model, splits.test, device=settings.device)
+        scores = metrics.regression_metrics(splits.test.window_targets_kg(), pred, full_scale_kg)
+        runs.append(SeedRun(seed, model, result, pred, scores))
+    return SeedRuns(runs)
+
+
+def mechanical_same_windows(windows: LogWindows) -> dict[str, float] | None:
+    """The mechanical estimate (stage 04, an input feature here) scored on the test windows,
+    unscaled, at each window's last sample; None when the windows lack that feature."""
+    names = windows.data.feature_names
+    if mechanics.FEATURE_NAME not in names:
+        return None
+    raw_test = windows.data.subset_logs(windows.split["test"])
+    column = names.index(mechanics.FEATURE_NAME)
+    estimate = raw_test.features[raw_test.starts + raw_test.length - 1, column].astype(float)
+    return metrics.regression_metrics(raw_test.window_targets_kg(), estimate, windows.full_scale_kg)
+
+
+def mechanical_ablation(
+    windows: LogWindows,
+    jitter: Jitter,
+    config: models.RegressorConfig,
+    settings: TrainSettings,
+    seeds: Sequence[int],
+) -> SeedRuns | None:
+    """The same architecture, seeds and windows without the mechanical feature (thesis 5.1),
+    scaled and jittered afresh; None when the windows lack that feature."""
+    data = windows.data
+    if mechanics.FEATURE_NAME not in data.feature_names:
+        return None
+    keep = [j for j, f in enumerate(data.feature_names) if f != mechanics.FEATURE_NAME]
+    no_mech = replace(
+        data,
+        features=np.ascontiguousarray(data.features[:, keep]),
+        feature_names=[data.feature_names[j] for j in keep],
+    )
+    splits = windows.scaled(jitter, data=no_mech)
+    label = "without mechanical feature, seed"
+    return train_over_seeds(splits, config, settings, seeds, windows.full_scale_kg, label)
+
+
+@dataclass
+class WindowErrors:
+    """The chosen model's test estimates per window, with their log and scenario."""
+
+    frame: pd.DataFrame  # log_id, scenario, weighbridge_payload_kg, estimate_kg, error_kg
+    by_scenario: pd.DataFrame  # regression_metrics per scenario, sorted by MAE
+
+    def by_scenario_metrics(self) -> dict[str, dict[str, float]]:
+        """The ``by_scenario`` entry of the stage's metrics."""
+        return metrics.rows_as_floats(self.by_scenario)
+
+
+def table_4_2(specific: dict[str, float], mechanical: dict[str, float] | None) -> pd.DataFrame:
+    """Thesis Table 4.2 beside this study's test scores (and the mechanical estimate's)."""
+    table = thesis.side_by_side(thesis.THESIS_TABLE_4_2, specific)
+    if mechanical is not None:
+        table["mechanical (04), same windows"] = pd.Series(mechanical)
+    return table
+
+
+def window_errors(test: SequenceData, pred_kg: np.ndarray, full_scale_kg: float) -> WindowErrors:
+    """Estimate - weighbridge per test window and the thesis's metrics per scenario."""
+    errors = pred_kg - test.window_targets_kg()
+    columns = ["log_id", "scenario", datasets.LABEL_COLUMN]
+    frame = test.window_logs()[columns].assign(estimate_kg=pred_kg, error_kg=errors)
+    by_scenario = metrics.metrics_by(
+        frame, "scenario", datasets.LABEL_COLUMN, "estimate_kg", full_scale_kg
+    )
+    return WindowErrors(frame, by_scenario)
+
+
+def jitter_table(scaler: WindowScaler, noise_std: float) -> pd.DataFrame:
+    """The feature jitter in physical units: each feature's IQR, noise std and unit."""
+    names = list(scaler.feature_names or [])
+    return pd.DataFrame(
+        {
+            "IQR (scaler)": scaler.scale_,
+            "noise std": noise_std * scaler.scale_,
+            "unit": [decode.si_unit(f) for f in names],
+        },
+        index=names,
+    )
+
+
+def parameter_counts(model: models.PayloadRegressor) -> dict[str, int]:
+    """PyTorch and Keras-equivalent parameter counts of ``model`` and of the thesis's
+    architecture at full width on the same inputs (the ``parameters`` entry of the metrics)."""
+    full = models.PayloadRegressor(models.THESIS_BEST, model.n_features, model.length)
+    return {
+        "chosen": models.count_parameters(model),
+        "chosen_keras": models.keras_equivalent_count(model),
+        "thesis_full_width": models.count_parameters(full),
+        "thesis_full_width_keras": models.keras_equivalent_count(full),
+    }
+
+
+def parameter_table(counts: dict[str, int], width: float) -> pd.DataFrame:
+    """``parameter_counts`` as a table: PyTorch and Keras-equivalent, thesis and chosen."""
+    return pd.DataFrame(
+        {
+            "PyTorch": [counts["thesis_full_width"], counts["chosen"]],
+            "Keras-equivalent": [counts["thesis_full_width_keras"], counts["chosen_keras"]],
+        },
+        index=["thesis architecture, full width", f"chosen here (width {width})"],
+    )
+
+
+def ablation_table(runs: SeedRuns, ablation: SeedRuns) -> pd.DataFrame:
+    """Mean test MAE and 1%RER over the seeds, with and without the mechanical feature."""
+    columns = ["mae_kg", "rer1_pct"]
+    return pd.DataFrame(
+        {
+            "with mechanical feature": runs.per_seed()[columns].mean(),
+            "without": ablation.per_seed()[columns].mean(),
+        }
+    ).round(2)
+
+
+def findings(
+    specific: dict[str, float],
+    mechanical: dict[str, float] | None,
+    runs: SeedRuns,
+    ablation: SeedRuns | None,
+) -> dict[str, verdicts.Verdict]:
+    """The thesis's claims on the specific model, judged (those the data allow)."""
+    out = {
+        "specific_misses_1pct_target": verdicts.specific_misses_1pct_target(
+            specific["mape_max_pct"]
+        )
+    }
+    if mechanical is not None:
+        out["specific_beats_mechanical"] = verdicts.specific_beats_mechanical(specific, mechanical)
+    if ablation is not None:
+        out["mechanical_helps_as_feature"] = verdicts.mechanical_helps_as_feature(
+            runs.mae_kg(), ablation.mae_kg()
+        )
+    return out

@@ -1,0 +1,166 @@
+"""lib.protocols.specific: final training over seeds, choice by validation, mechanical ablation."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+from _tiny_fleet import LENGTH, SENSORS, STRIDE, TINY, write_fleet, write_mechanical
+
+from lib import mechanics, metrics, models, protocols, search, training
+from lib.protocols import specific
+
+torch.set_num_threads(1)
+SETTINGS = protocols.TrainSettings(2, 32, 3e-3, 2, max_train_windows=64, progress=None)
+JITTER = protocols.Jitter(0.1, 0.005, seed=5)
+
+
+@pytest.fixture(scope="module")
+def windows(tmp_path_factory: pytest.TempPathFactory) -> protocols.LogWindows:
+    root = tmp_path_factory.mktemp("specific")
+    decoded = write_fleet(root / "decoded", ("M1",))
+    mechanical = write_mechanical(decoded, root / "mechanical")
+    return protocols.machine_windows(
+        decoded, "M1", SENSORS, length=LENGTH, stride=STRIDE, seed=5, estimates_dir=mechanical
+    )
+
+
+@pytest.fixture(scope="module")
+def splits(windows) -> protocols.ScaledSplits:
+    return windows.scaled(JITTER)
+
+
+@pytest.fixture(scope="module")
+def runs(windows, splits) -> specific.SeedRuns:
+    return specific.train_over_seeds(splits, TINY, SETTINGS, [0, 1], windows.full_scale_kg)
+
+
+def test_train_over_seeds_scores_each_seed_on_test(windows, splits, runs) -> None:
+    assert runs.seeds == [0, 1]
+    test = splits.test
+    for run in runs.runs:
+        np.testing.assert_array_equal(run.pred_kg, training.predict_kg(run.model, test))
+        truth = test.window_targets_kg()
+        assert run.scores == metrics.regression_metrics(truth, run.pred_kg, windows.full_scale_kg)
+    table = runs.per_seed()
+    assert table.index.tolist() == [0, 1]
+    assert table.mae_kg.tolist() == runs.mae_kg()
+    assert set(runs.per_seed_metrics()["1"]) == set(specific.REPORTED_METRICS)
+    assert runs.mean_scores()["mae_kg"] == pytest.approx(np.mean(runs.mae_kg()))
+    assert list(runs.table().columns[-2:]) == ["best_val_mae_kg", "best_epoch"]
+
+
+def test_train_over_seeds_repeats_bit_for_bit(windows, splits, runs) -> None:
+    again = specific.train_over_seeds(splits, TINY, SETTINGS, [1], windows.full_scale_kg)
+    np.testing.assert_array_equal(again.runs[0].pred_kg, runs.runs[1].pred_kg)
+    assert not np.array_equal(runs.runs[0].pred_kg, runs.runs[1].pred_kg)
+
+
+def _run(seed: int, val_mae_kg: float, test_mae_kg: float) -> specific.SeedRun:
+    result = training.TrainResult(best_val_mae_kg=val_mae_kg, sequences_per_s=100.0 * (seed + 1))
+    return specific.SeedRun(seed, None, result, np.zeros(1), {"mae_kg": test_mae_kg})
+
+
+def test_the_chosen_seed_is_the_best_by_validation_never_by_test() -> None:
+    runs = specific.SeedRuns([_run(0, 50.0, 10.0), _run(1, 40.0, 90.0), _run(2, 40.0, 5.0)])
+    assert runs.chosen.seed == 1  # lowest validation MAE, first on ties; test plays no part
+    assert runs.sequences_per_s() == pytest.approx(200.0)
+
+
+def test_mechanical_same_windows_reads_the_unscaled_feature_at_window_ends(windows) -> None:
+    scores = specific.mechanical_same_windows(windows)
+    raw = windows.data.subset_logs(windows.split["test"])
+    column = raw.feature_names.index(mechanics.FEATURE_NAME)
+    estimate = raw.features[raw.starts + LENGTH - 1, column]
+    expected = metrics.regression_metrics(raw.window_targets_kg(), estimate, 10_000.0)
+    assert scores == expected
+    assert 10.0 < scores["mae_kg"] < 100.0  # the fleet's estimate: payload + 50 kg noise
+    without = protocols.machine_windows(
+        windows.decoded_dir, "M1", SENSORS, length=LENGTH, stride=STRIDE, seed=5
+    )
+    assert specific.mechanical_same_windows(without) is None
+
+
+def test_mechanical_ablation_trains_the_same_recipe_without_the_feature(windows, runs) -> None:
+    ablation = specific.mechanical_ablation(windows, JITTER, TINY, SETTINGS, [0, 1])
+    assert ablation.seeds == runs.seeds
+    assert all(r.model.n_features == len(SENSORS) for r in ablation.runs)
+    assert all(r.model.n_features == len(SENSORS) + 1 for r in runs.runs)
+    assert windows.data.features.shape[1] == len(SENSORS) + 1  # the windows are untouched
+    n_test = len(windows.data.subset_logs(windows.split["test"]))
+    assert all(len(r.pred_kg) == n_test for r in ablation.runs)
+    without = protocols.machine_windows(
+        windows.decoded_dir, "M1", SENSORS, length=LENGTH, stride=STRIDE, seed=5
+    )
+    assert specific.mechanical_ablation(without, JITTER, TINY, SETTINGS, [0]) is None
+    table = specific.ablation_table(runs, ablation)
+    assert table.loc["mae_kg", "without"] == pytest.approx(np.mean(ablation.mae_kg()), abs=0.01)
+
+
+def test_architecture_search_returns_the_best_trials_choice(splits, tmp_path: Path) -> None:
+    found = specific.architecture_search(
+        splits,
+        LENGTH,
+        TINY,
+        storage_url=search.storage_url(tmp_path / "s.db"),
+        seed=1,
+        n_trials=2,
+        min_epochs=1,
+        max_epochs=2,
+        batch_size=32,
+        max_train_windows=64,
+        default_lr=0.123,
+    )
+    assert len(found.trials) == 2 and found.n_pruned == int((found.trials.state == "PRUNED").sum())
+    best = found.study.best_trial
+    assert found.chosen_trial == best.number
+    assert found.config == models.RegressorConfig.from_dict(best.user_attrs["config"])
+    assert found.lr == best.user_attrs["lr"] != 0.123
+    assert found.config_table()["width"] == 1.0  # widths applied
+
+
+def test_window_errors_by_scenario(splits) -> None:
+    test = splits.test
+    pred = test.window_targets_kg() + 100.0
+    errors = specific.window_errors(test, pred, 10_000.0)
+    np.testing.assert_allclose(errors.frame.error_kg, 100.0, rtol=1e-6)
+    assert set(errors.by_scenario.index) == set(test.window_logs().scenario)
+    assert all(v["mae_kg"] == pytest.approx(100.0) for v in errors.by_scenario_metrics().values())
+
+
+def test_parameter_counts_and_table(runs) -> None:
+    model = runs.chosen.model
+    counts = specific.parameter_counts(model)
+    assert counts["chosen"] == models.count_parameters(model)
+    assert counts["thesis_full_width"] > 1000 * counts["chosen"]
+    assert counts["chosen_keras"] < counts["chosen"]  # Keras's LSTM has one bias, not two
+    table = specific.parameter_table(counts, 0.02)
+    assert table.loc["chosen here (width 0.02)", "PyTorch"] == counts["chosen"]
+
+
+def test_table_4_2_and_findings(runs) -> None:
+    ours = {"mae_kg": 100.0, "mape_pct": 5.0, "mape_max_pct": 1.0, "rer1_pct": 60.0, "n": 10}
+    mech = {**ours, "mae_kg": 300.0, "rer1_pct": 20.0}
+    table = specific.table_4_2(ours, mech)
+    assert table.loc["mae_kg", "mechanical (04), same windows"] == 300.0
+    assert "mechanical (04), same windows" not in specific.table_4_2(ours, None)
+    full = specific.findings(ours, mech, runs, runs)
+    assert list(full) == [
+        "specific_misses_1pct_target",
+        "specific_beats_mechanical",
+        "mechanical_helps_as_feature",
+    ]
+    assert full["specific_beats_mechanical"].verdict == "reproduced"
+    assert full["mechanical_helps_as_feature"].verdict == "not reproduced"  # the same runs
+    assert list(specific.findings(ours, None, runs, None)) == ["specific_misses_1pct_target"]
+
+
+def test_jitter_table_in_physical_units(splits) -> None:
+    table = specific.jitter_table(splits.scaler, 0.1)
+    assert table.index.tolist() == splits.train.feature_names
+    np.testing.assert_allclose(table["noise std"], 0.1 * splits.scaler.scale_)
+    assert table.loc["positive_pressure_pa", "unit"] == "Pa"
+    assert isinstance(table, pd.DataFrame)
