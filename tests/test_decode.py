@@ -232,10 +232,11 @@ def test_non_monotonic_sorted_and_counted(tmp_path: Path) -> None:
     frames = session_frames()
     lines = candump_lines(frames)
     lines[100], lines[101] = lines[101], lines[100]
-    lines.append(lines[5])  # a late duplicate of an early frame
+    lines.append(lines[5])  # a late copy of an early frame: the clock jumps back ~3 s
     got, bad = bus.read_frames(write_lines(tmp_path / "nm.log", lines))
-    assert bad["non_monotonic"] == 2 and len(got) == len(frames) + 1
-    assert (np.diff(got.timestamp_us) >= 0).all()
+    assert bad["non_monotonic"] == 1 and len(got) == len(frames)
+    assert bad["clock_jumps"] == 1 and bad["clock_jump_frames"] == 1
+    assert (np.diff(got.timestamp_us) >= 0).all() and bad.unaccounted() == 0
 
 
 def test_gap_is_nan_and_masked_not_interpolated(tmp_path: Path) -> None:
@@ -392,18 +393,18 @@ def test_units_to_si() -> None:
 def test_resample_linear_vs_zoh_on_ramp() -> None:
     t = 1_700_000_000.0 + np.arange(0.0, 2.0, 0.01)  # 100 Hz ramp of 1 unit/s
     v = t - t[0]
-    sig = {"boom_angle_rad": (t, v), "tilt_angle_rad": (t + 0.004, v)}
+    sig = {"boom_angle_rad": (t + 0.004, v), "tilt_angle_rad": (t, v)}
     lin, bad = dec.resample(sig, rate_hz=40.0, method="linear")
     zoh, _ = dec.resample(sig, rate_hz=40.0, method="zoh")
     k = np.arange(len(lin))
     np.testing.assert_array_equal(lin["t_s"].to_numpy(), k / 40.0)
     np.testing.assert_allclose(np.diff(lin["t_s"]), 1 / 40.0, rtol=0, atol=1e-12)
-    assert lin.attrs["t0_epoch_s"] == t[0] + 0.004 and bad["gap"] == 0
-    grid_abs = lin["t_s"] + 0.004  # ramp value = time since t[0]
-    np.testing.assert_allclose(lin["boom_angle_rad"], grid_abs, atol=1e-6)
-    np.testing.assert_allclose(
-        zoh["boom_angle_rad"], np.floor(grid_abs * 100 + 1e-6) / 100, atol=1e-6
-    )
+    assert lin.attrs["t0_epoch_s"] == t[0] and bad["gap"] == 0 and bad["edge_gap"] == 0
+    # the grid starts at the first sample (tilt's); the boom's ramp value is t_s - 0.004,
+    # held at its first value before its first sample (a 4 ms edge, shorter than max_gap_s)
+    since = np.maximum(lin["t_s"] - 0.004, 0.0)
+    np.testing.assert_allclose(lin["boom_angle_rad"], since, atol=1e-6)
+    np.testing.assert_allclose(zoh["boom_angle_rad"], np.floor(since * 100 + 1e-6) / 100, atol=1e-6)
     assert (zoh["boom_angle_rad"] <= lin["boom_angle_rad"] + 1e-9).all()
     assert not lin["gap_any"].any()
     assert list(lin.columns) == [
@@ -440,7 +441,7 @@ def make_raw_dir(root: Path, suffix: str = ".log", db: cantools.db.Database = DB
             }
         )
     pd.DataFrame(rows).to_csv(raw / "manifest.csv", index=False)
-    pd.DataFrame([{"machine": "L60H", "full_scale_load_kg": 6000.0, "linkage": "Z"}]).to_csv(
+    pd.DataFrame([{"machine": "L60H", "full_scale_load_kg": 6000.0, "linkage": "Z-bar"}]).to_csv(
         raw / "machines.csv", index=False
     )
     (raw / "fleet.dbc").write_text(db.as_dbc_string())
@@ -456,7 +457,7 @@ def test_decode_dataset_index_and_bad_table(tmp_path: Path) -> None:
     assert (index["full_scale_load_kg"] == 6000.0).all() and (index["n_samples"] > 100).all()
     table = pd.read_parquet(tmp_path / "out" / index["path"][0])
     assert list(table.columns[: 1 + len(dec.FEATURES)]) == ["t_s", *dec.FEATURES]
-    assert list(bad.columns) == ["log_id", *bus.BAD_KINDS, "frames"]
+    assert list(bad.columns) == ["log_id", *dec.BAD_FRAMES_COLUMNS]
     assert (bad["unknown_id"] > 0).all() and (bad["truncated_line"] == 0).all()
 
 
@@ -475,7 +476,7 @@ def test_manifest_mismatch_lists_both(tmp_path: Path) -> None:
 
 def test_unknown_machine_is_an_error(tmp_path: Path) -> None:
     raw = make_raw_dir(tmp_path)
-    pd.DataFrame([{"machine": "L90H", "full_scale_load_kg": 1.0, "linkage": "Z"}]).to_csv(
+    pd.DataFrame([{"machine": "L90H", "full_scale_load_kg": 1.0, "linkage": "Z-bar"}]).to_csv(
         raw / "machines.csv", index=False
     )
     with pytest.raises(ValueError, match="L60H"):

@@ -156,12 +156,29 @@ BAD_KINDS: tuple[str, ...] = (
     "truncated_line",
     "bad_hex",
     "wrong_dlc",
+    "bad_time",
     "unknown_id",
     "not_available",
     "non_monotonic",
+    "time_outlier",
+    "clock_jump_frames",
+    "clock_jumps",
+    "duplicate_time",
     "gap",
+    "edge_gap",
     "bus_off",
 )
+DROPPED_KINDS: tuple[str, ...] = (  # frames in the file that are not kept, by why
+    "truncated_line",
+    "bad_hex",
+    "wrong_dlc",
+    "bad_time",
+    "time_outlier",
+    "clock_jump_frames",
+    "duplicate_time",
+)
+END_GLITCH_S = 3600.0  # a first/last frame this far from the rest of the log is a clock glitch
+MAX_SECONDS_DIGITS = 11  # epoch seconds beyond year 5138: a broken clock, not a time
 TEXT_SUFFIXES = (".log", ".log.gz")
 PYTHON_CAN_SUFFIXES = (".asc", ".asc.gz", ".blf")
 LOG_SUFFIXES = TEXT_SUFFIXES + PYTHON_CAN_SUFFIXES
@@ -178,9 +195,12 @@ class LogParseError(ValueError):
 class BadFrames:
     """Counts of every bad-frame kind (``BAD_KINDS``) plus reader bookkeeping.
 
-    ``lines`` = text lines (or python-can messages) read, ``blank_lines`` = empty ones,
-    ``frames`` = frames kept; for a text log ``lines == frames + blank_lines + truncated_line +
-    bad_hex + wrong_dlc + reader_unknown`` (``reader_unknown``: error/remote frames).
+    ``lines`` = records in the file (text lines, or python-can messages plus the lines it
+    skipped), ``blank_lines`` = empty or header lines, ``frames`` = frames kept,
+    ``reader_unknown`` = error/remote frames. Conservation: ``lines == blank_lines + frames +
+    reader_unknown + sum(DROPPED_KINDS)``; ``unaccounted()`` is what breaks it (0 when every
+    dropped frame is counted). ``breaks_s``: epoch times where the time base was broken (a
+    clock jump), which the resampler masks.
     """
 
     counts: dict[str, int] = field(default_factory=lambda: dict.fromkeys(BAD_KINDS, 0))
@@ -189,6 +209,7 @@ class BadFrames:
     frames: int = 0
     reader_unknown: int = 0
     first_bad: str = ""
+    breaks_s: list[float] = field(default_factory=list)
 
     def add(self, kind: str, n: int = 1) -> None:
         """Count ``n`` occurrences of ``kind`` (a typo'd kind is an error, not a new key)."""
@@ -207,7 +228,13 @@ class BadFrames:
         out.frames = self.frames or other.frames
         out.reader_unknown = self.reader_unknown + other.reader_unknown
         out.first_bad = self.first_bad or other.first_bad
+        out.breaks_s = [*self.breaks_s, *other.breaks_s]
         return out
+
+    def unaccounted(self) -> int:
+        """Records of the file neither kept nor counted as dropped (0 unless a reader is wrong)."""
+        dropped = sum(self.counts[k] for k in DROPPED_KINDS)
+        return self.lines - self.blank_lines - self.frames - self.reader_unknown - dropped
 
     def as_dict(self) -> dict[str, int]:
         """Counts only, in ``BAD_KINDS`` order (one row of the bad-frames table)."""
@@ -250,6 +277,8 @@ def _parse_line_slow(line: bytes) -> tuple[str, tuple[int, int, bytes] | None]:
     sec, frac, _, cid_s, data = m.group(1, 2, 3, 4, 5)
     if not cid_s:
         return "truncated_line", None
+    if len(sec.lstrip(b"0")) > MAX_SECONDS_DIGITS:
+        return "bad_time", None
     if not _IS_HEX.match(cid_s) or len(cid_s) > 8:
         return "bad_hex", None
     if data[:1] == b"#":  # CAN FD: '##<flags><data>'
@@ -279,6 +308,10 @@ def _fast_group(arr: np.ndarray, starts: np.ndarray, length: int, template: byte
     dot = template.index(b".")
     hash_ = template.index(b"#")
     rows = arr[starts[:, None] + np.arange(length)]
+    if dot - 1 > MAX_SECONDS_DIGITS:  # would overflow int64 seconds: the slow path counts it
+        n = rows.shape[0]
+        empty = np.zeros(n, np.int64), np.zeros(n, np.uint32), np.zeros((n, 8), np.uint8)
+        return (np.zeros(n, dtype=bool), *empty)
     ok = (rows[:, 0] == ord("(")) & (rows[:, dot] == ord(".")) & (rows[:, close] == ord(")"))
     ok &= (rows[:, close + 1] == ord(" ")) & (rows[:, hash_ - 9] == ord(" "))
     ok &= rows[:, hash_] == ord("#")
@@ -371,7 +404,7 @@ def parse_candump(buf: bytes, name: str = "<bytes>") -> tuple[Frames, BadFrames]
             bad.add("unknown_id")
         else:
             bad.add(outcome)
-            if not first_bad and outcome in ("truncated_line", "bad_hex"):
+            if not first_bad and outcome in DROPPED_KINDS:
                 first_bad = f"line {i + 1}: {outcome}: {line[:80]!r}"
     if slow_t:
         t_parts.append(np.asarray(slow_t, np.int64))
@@ -440,23 +473,106 @@ def _read_python_can(path: Path, bad: BadFrames | None) -> Frames:
     return Frames(np.asarray(ts, np.int64), np.asarray(ids, np.uint32), arr)
 
 
-def _sort_counted(frames: Frames, bad: BadFrames) -> Frames:
-    """Count frames stamped before an earlier frame, then stable-sort by time."""
+def _isolated_outliers(t: np.ndarray, jump_us: int) -> np.ndarray:
+    """Indices of single frames far off both neighbours, which agree with each other."""
+    if t.size < 3:
+        return np.zeros(0, np.int64)
+    prev, nxt, bridge = t[1:-1] - t[:-2], t[2:] - t[1:-1], t[2:] - t[:-2]
+    inner = (
+        np.flatnonzero(
+            (np.abs(prev) > jump_us) & (np.abs(nxt) > jump_us) & (np.abs(bridge) <= jump_us)
+        )
+        + 1
+    )
+    ends, far_us = [], int(END_GLITCH_S * 1e6)  # a last frame after a long silence is real
+    if abs(t[1] - t[0]) > far_us and abs(t[2] - t[1]) <= jump_us:
+        ends.append(0)
+    if abs(t[-1] - t[-2]) > far_us and abs(t[-2] - t[-3]) <= jump_us:
+        ends.append(t.size - 1)
+    return np.unique(np.concatenate([inner, np.asarray(ends, np.int64)]))
+
+
+def _backward_runs(t: np.ndarray, jump_us: int) -> list[tuple[int, int, int]]:
+    """(start, stop, resume_us) of each run stamped more than ``jump_us`` before the time
+    already reached: from the jump until the clock is back where it was."""
+    runs, start = [], 0
+    while start < t.size:
+        reached = np.maximum.accumulate(t[start:])
+        before = np.concatenate([[t[start]], reached[:-1]])
+        jumps = np.flatnonzero(t[start:] < before - jump_us)
+        if not jumps.size:
+            break
+        first = start + int(jumps[0])
+        resume = int(before[jumps[0]])
+        back = np.flatnonzero(t[first:] >= resume)
+        stop = first + int(back[0]) if back.size else t.size
+        runs.append((first, stop, resume))
+        start = stop
+    return runs
+
+
+def repair_time(frames: Frames, bad: BadFrames, max_jump_s: float) -> Frames:
+    """The time-base policy, in file order; every dropped frame counted, every break noted.
+
+    1. A single frame stamped more than ``max_jump_s`` away from both neighbours (which agree)
+       is a clock glitch: dropped (``time_outlier``), so one frame stamped in 2286 costs one
+       frame, not the rest of the log; so is a first or last frame ``END_GLITCH_S`` away.
+    2. A clock that jumps back by more than ``max_jump_s``: the frames from the jump until the
+       clock is back at the time it had reached are dropped (``clock_jump_frames``, events in
+       ``clock_jumps``); their stamps overlap data already kept, so merging them would mix two
+       moments. The seam goes to ``bad.breaks_s`` and the resampler masks it.
+    3. Smaller reorderings (buffers of merged interfaces) are kept and stably sorted
+       (``non_monotonic``: frames stamped before an earlier one).
+    4. Frames of one id with one timestamp: the first is kept, the others dropped
+       (``duplicate_time``), whatever their data.
+    """
+    jump_us = int(round(max_jump_s * 1e6))
+    keep = np.ones(len(frames), dtype=bool)
+    outliers = _isolated_outliers(frames.timestamp_us, jump_us)
+    keep[outliers] = False
+    bad.add("time_outlier", outliers.size)
+    frames = frames.take(np.flatnonzero(keep))
+    keep = np.ones(len(frames), dtype=bool)
+    for start, stop, resume_us in _backward_runs(frames.timestamp_us, jump_us):
+        keep[start:stop] = False
+        bad.add("clock_jump_frames", stop - start)
+        bad.add("clock_jumps")
+        bad.breaks_s.append(resume_us / 1e6)
+    frames = frames.take(np.flatnonzero(keep))
     t = frames.timestamp_us
     if t.size > 1:
-        backwards = t[1:] < np.maximum.accumulate(t)[:-1]
-        n = int(backwards.sum())
-        if n:
-            bad.add("non_monotonic", n)
-            return frames.sorted()
+        backwards = int((t[1:] < np.maximum.accumulate(t)[:-1]).sum())
+        if backwards:
+            bad.add("non_monotonic", backwards)
+            frames = frames.sorted()
+    frames = _drop_duplicate_times(frames, bad)
+    bad.frames = len(frames)
     return frames
 
 
-def read_frames(path: Path) -> tuple[Frames, BadFrames]:
-    """Frames of one log (time-sorted) and the reader's counts; format by suffix.
+def _drop_duplicate_times(frames: Frames, bad: BadFrames) -> Frames:
+    """Keep the first frame of each (id, timestamp); count the others as ``duplicate_time``."""
+    if len(frames) < 2:
+        return frames
+    order = np.lexsort((frames.timestamp_us, frames.can_id))
+    same = (np.diff(frames.can_id[order].astype(np.int64)) == 0) & (
+        np.diff(frames.timestamp_us[order]) == 0
+    )
+    if not same.any():
+        return frames
+    drop = order[1:][same]
+    bad.add("duplicate_time", drop.size)
+    keep = np.ones(len(frames), dtype=bool)
+    keep[drop] = False
+    return frames.take(np.flatnonzero(keep))
+
+
+def read_frames(path: Path, max_jump_s: float = 0.25) -> tuple[Frames, BadFrames]:
+    """Frames of one log (time-sorted, ``repair_time`` applied) and the reader's counts.
 
     ``.log``/``.log.gz``: fast vectorized candump parser; ``.asc``/``.asc.gz``/``.blf``:
     python-can. Unreadable files raise ``LogParseError`` naming the file and first bad line.
+    ``max_jump_s``: the time step beyond which the clock is broken (``decode.max_gap_s``).
     """
     path = Path(path)
     suffix = log_suffix(path)
@@ -468,7 +584,7 @@ def read_frames(path: Path) -> tuple[Frames, BadFrames]:
         bad.frames = len(frames)
     else:
         raise LogParseError(f"{path}: unsupported log suffix {suffix!r}; use {LOG_SUFFIXES}")
-    return _sort_counted(frames, bad), bad
+    return repair_time(frames, bad, max_jump_s), bad
 
 
 def read_frames_reference(path: Path) -> Frames:

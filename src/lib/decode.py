@@ -28,6 +28,7 @@ import pandas as pd
 from cantools.database.can import Database, Message, Signal
 
 from lib import bus
+from lib import manifest as tables
 
 FEATURES: tuple[str, ...] = (
     "roll_angle_rad",
@@ -46,6 +47,7 @@ FEATURES: tuple[str, ...] = (
 
 INDEX_NAME = "index.csv"  # one row per decoded log, joined with manifest and machine table
 BAD_FRAMES_NAME = "bad_frames.csv"  # one row per log, every bad-input kind counted
+BAD_FRAMES_COLUMNS = (*bus.BAD_KINDS, "frames", "frames_unaccounted")
 G_M_S2 = 9.80665
 
 # name suffix -> SI unit, longest suffix first: the study's naming convention (boom_angle_rad ...)
@@ -294,55 +296,92 @@ def decode_signals_reference(
 # --------------------------------------------------------------------------- resampling
 
 
+MAX_LOG_SPAN_S = 24 * 3600.0  # a longer log is a broken clock, not a weighing session
+GRID_METHODS = ("linear", "zoh")
+
+
+def check_grid_settings(rate_hz: float, max_gap_s: float, method: str) -> None:
+    """``decode.rate_hz``, ``max_gap_s`` and ``method`` as usable values, else a clear error."""
+    if method not in GRID_METHODS:
+        raise ValueError(f"decode.method must be one of {list(GRID_METHODS)}, not {method!r}")
+    for name, value in (("rate_hz", rate_hz), ("max_gap_s", max_gap_s)):
+        if not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
+            raise ValueError(f"decode.{name} must be a positive finite number, not {value!r}")
+
+
 def resample(
     signals: Mapping[str, tuple[np.ndarray, np.ndarray]],
     rate_hz: float = 40.0,
     max_gap_s: float = 0.25,
     method: str = "linear",
+    breaks_s: Sequence[float] = (),
 ) -> tuple[pd.DataFrame, bus.BadFrames]:
-    """All features on one grid ``t_s = k / rate_hz`` from the latest first sample (overlap).
+    """All features on one grid ``t_s = k / rate_hz`` spanning the log (first to last sample).
 
     ``linear`` (default: no half-sample lag or staircase, the better estimate of smooth 100 Hz
     signals at 40 Hz) or ``zoh`` (causal: latest sample at or before the instant). Instants
-    between samples more than ``max_gap_s`` apart get NaN, never interpolated; ``gap_<f>`` is
-    True wherever ``<f>`` is NaN (gap or n/a). ``attrs["t0_epoch_s"]`` = epoch of ``t_s = 0``.
+    between samples more than ``max_gap_s`` apart get NaN, never interpolated (``gap``); so do
+    the instants before a feature's first or after its last sample when that edge is longer
+    than ``max_gap_s`` (``edge_gap``: a sensor that starts late or stops early), and every
+    instant within ``max_gap_s`` of a break in the time base (``breaks_s``, epoch seconds: a
+    clock jump). Shorter edges hold the nearest sample, as a short gap is interpolated.
+    ``gap_<f>`` is True wherever ``<f>`` is NaN; ``attrs["t0_epoch_s"]`` = epoch of ``t_s = 0``.
     """
-    if method not in ("linear", "zoh"):
-        raise ValueError(f"method must be 'linear' or 'zoh', not {method!r}")
-    if rate_hz <= 0 or max_gap_s <= 0:
-        raise ValueError("rate_hz and max_gap_s must be positive")
+    check_grid_settings(rate_hz, max_gap_s, method)
     bad = bus.BadFrames()
     empty = [f for f, (t, _) in signals.items() if len(t) == 0]
     if not signals or empty:
         raise ValueError(f"no samples for feature(s) {empty}: is the mapping right for this log?")
-    t0 = max(float(t[0]) for t, _ in signals.values())
-    t1 = min(float(t[-1]) for t, _ in signals.values())
-    n = max(0, math.floor((t1 - t0) * rate_hz + 1e-6) + 1) if t1 >= t0 else 0
+    t0 = min(float(t[0]) for t, _ in signals.values())
+    t1 = max(float(t[-1]) for t, _ in signals.values())
+    if t1 - t0 > MAX_LOG_SPAN_S:
+        raise ValueError(
+            f"the log spans {t1 - t0:.3g} s (from epoch {t0:.6f} to {t1:.6f}), more than "
+            f"{MAX_LOG_SPAN_S:g} s: a broken logger clock? (decode.MAX_LOG_SPAN_S)"
+        )
+    n = math.floor((t1 - t0) * rate_hz + 1e-6) + 1
     grid = np.arange(n) / rate_hz
+    broken = np.zeros(n, dtype=bool)
+    for t_break in breaks_s:
+        broken |= np.abs(grid - (float(t_break) - t0)) <= max_gap_s
     table: dict[str, np.ndarray] = {"t_s": grid}
     masks = {}
     for feature, (t_abs, v) in signals.items():
-        t = np.asarray(t_abs, float) - t0
-        v = np.asarray(v, float)
-        dt = np.diff(t)
-        bad.add("gap", int((dt > max_gap_s).sum()))
-        i = np.clip(np.searchsorted(t, grid, side="right") - 1, 0, t.size - 1)
-        j = np.minimum(i + 1, t.size - 1)
-        span = t[j] - t[i]
-        in_gap = span > max_gap_s
-        if method == "zoh":
-            value = v[i]
-        else:
-            w = np.divide(grid - t[i], span, out=np.zeros_like(grid), where=span > 0)
-            w = np.clip(w, 0.0, 1.0)
-            value = np.where(w == 0.0, v[i], v[i] + (v[j] - v[i]) * w)
-        value = np.where(in_gap, np.nan, value)
+        value, gaps, edges = _on_grid(
+            np.asarray(t_abs, float) - t0, np.asarray(v, float), grid, max_gap_s, method
+        )
+        bad.add("gap", gaps)
+        bad.add("edge_gap", edges)
+        value[broken] = np.nan
         table[feature] = value
         masks[f"gap_{feature}"] = np.isnan(value)
     frame = pd.DataFrame({**table, **masks})
     frame["gap_any"] = np.logical_or.reduce(list(masks.values())) if masks else np.zeros(n, bool)
     frame.attrs["t0_epoch_s"] = t0
     return frame, bad
+
+
+def _on_grid(
+    t: np.ndarray, v: np.ndarray, grid: np.ndarray, max_gap_s: float, method: str
+) -> tuple[np.ndarray, int, int]:
+    """One feature's samples at the grid instants; (values, gaps, long edges) counted."""
+    gaps = int((np.diff(t) > max_gap_s).sum())
+    i = np.clip(np.searchsorted(t, grid, side="right") - 1, 0, t.size - 1)
+    j = np.minimum(i + 1, t.size - 1)
+    span = t[j] - t[i]
+    if method == "zoh":
+        value = v[i]
+    else:
+        w = np.divide(grid - t[i], span, out=np.zeros_like(grid), where=span > 0)
+        w = np.clip(w, 0.0, 1.0)
+        value = np.where(w == 0.0, v[i], v[i] + (v[j] - v[i]) * w)
+    value = np.where(span > max_gap_s, np.nan, value)
+    edges = 0
+    for outside, length in ((grid < t[0], t[0] - grid[0]), (grid > t[-1], grid[-1] - t[-1])):
+        if length > max_gap_s:
+            value = np.where(outside, np.nan, value)
+            edges += 1
+    return value, gaps, edges
 
 
 def bus_off_periods(frames: bus.Frames, max_gap_s: float) -> int:
@@ -360,10 +399,10 @@ def decode_log(
     method: str = "linear",
 ) -> tuple[pd.DataFrame, bus.BadFrames]:
     """One log -> the resampled SI table and all its bad-frame counts."""
-    frames, bad_read = bus.read_frames(path)
+    frames, bad_read = bus.read_frames(path, max_jump_s=max_gap_s)
     signals, bad_decode = decode_signals(frames, db, specs)
     try:
-        table, bad_resample = resample(signals, rate_hz, max_gap_s, method)
+        table, bad_resample = resample(signals, rate_hz, max_gap_s, method, bad_read.breaks_s)
     except ValueError as exc:
         raise ValueError(f"{path}: {exc}") from exc
     bad = bad_read.merged(bad_decode).merged(bad_resample)
@@ -419,18 +458,6 @@ def check_manifest(manifest: pd.DataFrame, logs_dir: Path) -> None:
         raise ValueError("manifest and logs disagree:\n  " + "\n  ".join(problems))
 
 
-MANIFEST_REQUIRED = (
-    "log_id",
-    "machine",
-    "file",
-    "weighbridge_payload_kg",
-    "scenario",
-    "tags",
-    "calibration",
-)
-MACHINES_REQUIRED = ("machine", "full_scale_load_kg", "linkage")
-
-
 def decode_dataset(
     raw_dir: Path,
     out_dir: Path,
@@ -451,17 +478,11 @@ def decode_dataset(
     import cantools
 
     raw_dir, out_dir = Path(raw_dir), Path(out_dir)
+    check_grid_settings(rate_hz, max_gap_s, method)  # before anything is deleted
     db = cantools.database.load_file(str(raw_dir / dbc_name))
-    manifest = pd.read_csv(raw_dir / manifest_name, dtype={"log_id": str, "tags": str})
-    machines = pd.read_csv(raw_dir / machines_name)
-    for table, required, name in (
-        (manifest, MANIFEST_REQUIRED, manifest_name),
-        (machines, MACHINES_REQUIRED, machines_name),
-    ):
-        missing = [c for c in required if c not in table.columns]
-        if missing:
-            raise ValueError(f"{raw_dir / name}: missing column(s) {missing}")
-    unknown = sorted(set(manifest["machine"].astype(str)) - set(machines["machine"].astype(str)))
+    manifest = tables.read_manifest(raw_dir / manifest_name)
+    machines = tables.read_machines(raw_dir / machines_name)
+    unknown = sorted(set(manifest["machine"]) - set(machines["machine"]))
     if unknown:
         raise ValueError(f"machine(s) {unknown} of the manifest are not in {machines_name}")
     check_manifest(manifest, raw_dir / "logs")
@@ -471,26 +492,26 @@ def decode_dataset(
     if out_dir.exists():  # a rerun must not leave tables of logs that are gone
         shutil.rmtree(out_dir)
     out_dir.mkdir(parents=True)
-    mach = machines.set_index(machines["machine"].astype(str))
+    mach = machines.set_index("machine")
     rows, bad_rows, failures = [], [], []
     paths = _manifest_paths(manifest, raw_dir / "logs")
     for k, (row, path) in enumerate(zip(manifest.to_dict("records"), paths, strict=True)):
         try:
             table, bad = decode_log(path, db, specs, rate_hz, max_gap_s, method)
-        except ValueError as exc:  # bus.LogParseError included
-            failures.append(f"{row['log_id']}: {exc}")
+        except (ValueError, OSError, OverflowError, MemoryError) as exc:  # LogParseError too
+            failures.append(f"{row['log_id']} ({path}): {type(exc).__name__}: {exc}")
             continue
-        out_path = out_dir / f"{row['log_id']}.parquet"
+        out_path = tables.output_path(out_dir, row["log_id"], ".parquet")
         table.to_parquet(out_path, index=False)
         m = mach.loc[str(row["machine"])]
         rows.append(
             {
                 "log_id": row["log_id"],
                 "machine": row["machine"],
-                "weighbridge_payload_kg": float(row["weighbridge_payload_kg"]),
+                "weighbridge_payload_kg": row["weighbridge_payload_kg"],
                 "scenario": row["scenario"],
-                "tags": "" if pd.isna(row["tags"]) else str(row["tags"]),
-                "calibration": bool(row["calibration"]),
+                "tags": row["tags"],
+                "calibration": row["calibration"],
                 "full_scale_load_kg": float(m["full_scale_load_kg"]),
                 "linkage": m["linkage"],
                 "n_samples": len(table),
@@ -499,7 +520,14 @@ def decode_dataset(
                 "path": out_path.name,
             }
         )
-        bad_rows.append({"log_id": row["log_id"], **bad.as_dict(), "frames": bad.frames})
+        bad_rows.append(
+            {
+                "log_id": row["log_id"],
+                **bad.as_dict(),
+                "frames": bad.frames,
+                "frames_unaccounted": bad.unaccounted(),
+            }
+        )
         if progress and (k + 1) % 20 == 0:
             progress(f"  {k + 1}/{len(paths)} logs decoded")
     if failures:
@@ -507,7 +535,13 @@ def decode_dataset(
             f"{len(failures)} log(s) could not be decoded:\n  " + "\n  ".join(failures)
         )
     index = pd.DataFrame(rows)
-    bad_table = pd.DataFrame(bad_rows, columns=["log_id", *bus.BAD_KINDS, "frames"])
+    bad_table = pd.DataFrame(bad_rows, columns=["log_id", *BAD_FRAMES_COLUMNS])
+    lost = bad_table[bad_table["frames_unaccounted"] != 0]
+    if not lost.empty:  # a reader dropped frames without counting them: a bug, never data
+        raise ValueError(
+            "frames neither kept nor counted (frames_unaccounted): "
+            + ", ".join(f"{r.log_id}: {r.frames_unaccounted}" for r in lost.itertuples())
+        )
     index.to_csv(out_dir / INDEX_NAME, index=False)
     bad_table.to_csv(out_dir / BAD_FRAMES_NAME, index=False)
     if progress:
