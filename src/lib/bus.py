@@ -36,13 +36,17 @@ first ones, ``lib.decode`` the rest:
 from __future__ import annotations
 
 import gzip
+import io
 import re
+import struct
+import zlib
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import can
 import numpy as np
+from can.io.blf import BLFParseError
 
 # --------------------------------------------------------------------------- J1939 identifiers
 
@@ -110,11 +114,20 @@ def raw_not_available(length: int) -> int:
 
 @dataclass(frozen=True)
 class Frames:
-    """A block of extended 8-byte CAN frames: epoch microseconds, 29-bit ids, payload bytes."""
+    """A block of 8-byte CAN frames: epoch microseconds, ids, payload bytes, id kind.
+
+    ``extended`` tells 29-bit from 11-bit (standard) ids, which decoders match by different
+    rules; it defaults to all extended (J1939).
+    """
 
     timestamp_us: np.ndarray  # int64, microseconds since the Unix epoch
-    can_id: np.ndarray  # uint32, 29-bit
+    can_id: np.ndarray  # uint32, 29-bit (extended) or 11-bit (standard)
     data: np.ndarray  # uint8, shape (n, 8)
+    extended: np.ndarray | None = None  # bool per frame; None: all extended
+
+    def __post_init__(self) -> None:
+        if self.extended is None:
+            object.__setattr__(self, "extended", np.ones(self.can_id.shape[0], dtype=bool))
 
     def __len__(self) -> int:
         return int(self.can_id.shape[0])
@@ -139,11 +152,14 @@ class Frames:
             np.concatenate([p.timestamp_us for p in parts]),
             np.concatenate([p.can_id for p in parts]),
             np.concatenate([p.data for p in parts]),
+            np.concatenate([p.extended for p in parts]),
         )
 
     def take(self, index: np.ndarray) -> Frames:
         """Subset / re-order."""
-        return Frames(self.timestamp_us[index], self.can_id[index], self.data[index])
+        return Frames(
+            self.timestamp_us[index], self.can_id[index], self.data[index], self.extended[index]
+        )
 
     def sorted(self) -> Frames:
         """Time order (stable: ties keep their order)."""
@@ -157,6 +173,7 @@ BAD_KINDS: tuple[str, ...] = (
     "bad_hex",
     "wrong_dlc",
     "bad_time",
+    "truncated_record",
     "unknown_id",
     "not_available",
     "non_monotonic",
@@ -173,6 +190,7 @@ DROPPED_KINDS: tuple[str, ...] = (  # frames in the file that are not kept, by w
     "bad_hex",
     "wrong_dlc",
     "bad_time",
+    "truncated_record",
     "time_outlier",
     "clock_jump_frames",
     "duplicate_time",
@@ -266,7 +284,7 @@ def _usec(frac: bytes) -> int:
     return (int(frac) * 10**6 + 10 ** len(frac) // 2) // 10 ** len(frac)
 
 
-def _parse_line_slow(line: bytes) -> tuple[str, tuple[int, int, bytes] | None]:
+def _parse_line_slow(line: bytes) -> tuple[str, tuple[int, int, bytes, bool] | None]:
     """One candump line -> (outcome, frame); outcome 'ok', 'blank', 'reader_unknown' or a kind."""
     s = line.strip()
     if not s:
@@ -295,7 +313,8 @@ def _parse_line_slow(line: bytes) -> tuple[str, tuple[int, int, bytes] | None]:
     if len(data) != 16:
         return "wrong_dlc", None
     t_us = int(sec) * 1_000_000 + _usec(frac)
-    return "ok", (t_us, cid & CAN_EFF_MASK, bytes.fromhex(data.decode()))
+    extended = len(cid_s) > 3  # candump (and python-can): 3 hex digits = an 11-bit id
+    return "ok", (t_us, cid & CAN_EFF_MASK, bytes.fromhex(data.decode()), extended)
 
 
 def _fast_group(arr: np.ndarray, starts: np.ndarray, length: int, template: bytes) -> tuple:
@@ -372,7 +391,7 @@ def parse_candump(buf: bytes, name: str = "<bytes>") -> tuple[Frames, BadFrames]
     n_lines = int(starts.size)
     bad = BadFrames(lines=n_lines)
     done = np.zeros(n_lines, dtype=bool)
-    t_parts, id_parts, data_parts, line_parts = [], [], [], []
+    t_parts, id_parts, data_parts, line_parts, ext_parts = [], [], [], [], []
     values, counts = np.unique(lengths[lengths > 0], return_counts=True)
     for length in values[np.argsort(-counts)][:4]:
         idx = np.flatnonzero(lengths == length)
@@ -387,7 +406,8 @@ def parse_candump(buf: bytes, name: str = "<bytes>") -> tuple[Frames, BadFrames]
         id_parts.append(cid[ok])
         data_parts.append(data[ok])
         line_parts.append(idx[ok])
-    slow_t, slow_id, slow_data, slow_line = [], [], [], []
+        ext_parts.append(np.ones(int(ok.sum()), dtype=bool))  # the template has an 8-digit id
+    slow_t, slow_id, slow_data, slow_line, slow_ext = [], [], [], [], []
     first_bad = ""
     for i in np.flatnonzero(~done):
         line = buf[starts[i] : ends[i]]
@@ -396,6 +416,7 @@ def parse_candump(buf: bytes, name: str = "<bytes>") -> tuple[Frames, BadFrames]
             slow_t.append(frame[0])
             slow_id.append(frame[1])
             slow_data.append(frame[2])
+            slow_ext.append(frame[3])
             slow_line.append(i)
         elif outcome == "blank":
             bad.blank_lines += 1
@@ -411,6 +432,7 @@ def parse_candump(buf: bytes, name: str = "<bytes>") -> tuple[Frames, BadFrames]
         id_parts.append(np.asarray(slow_id, np.uint32))
         data_parts.append(np.frombuffer(b"".join(slow_data), np.uint8).reshape(-1, 8))
         line_parts.append(np.asarray(slow_line, np.int64))
+        ext_parts.append(np.asarray(slow_ext, dtype=bool))
     bad.first_bad = first_bad
     if not t_parts:
         where = first_bad or "line 1: empty file"
@@ -421,6 +443,7 @@ def parse_candump(buf: bytes, name: str = "<bytes>") -> tuple[Frames, BadFrames]
         np.concatenate(t_parts)[order],
         np.concatenate(id_parts)[order],
         np.concatenate(data_parts)[order],
+        np.concatenate(ext_parts)[order],
     )
     bad.frames = len(frames)
     unparseable = bad["truncated_line"] + bad["bad_hex"]
@@ -442,35 +465,147 @@ def _read_bytes(path: Path) -> bytes:
         raise LogParseError(f"{path}: cannot read ({exc})") from exc
 
 
-def _read_python_can(path: Path, bad: BadFrames | None) -> Frames:
-    """Frames via ``can.LogReader``; non-8-byte and error/remote frames counted in ``bad``."""
-    ts, ids, data = [], [], []
-    n = 0
-    try:
-        reader = can.LogReader(str(path))
-        for msg in reader:
-            n += 1
-            if msg.is_error_frame or msg.is_remote_frame:
-                if bad is not None:
-                    bad.reader_unknown += 1
-                    bad.add("unknown_id")
-                continue
-            payload = bytes(msg.data)
-            if len(payload) != 8:
-                if bad is not None:
-                    bad.add("wrong_dlc")
-                continue
-            ts.append(round(msg.timestamp * 1e6))
-            ids.append(msg.arbitration_id & CAN_EFF_MASK)
-            data.append(payload)
-    except Exception as exc:  # python-can raises many types on junk; all mean "not a log"
-        raise LogParseError(f"{path}: not a readable CAN log at message {n + 1} ({exc!r})") from exc
-    if bad is not None:
-        bad.lines = n
-    if not ts:
-        raise LogParseError(f"{path}: no CAN frame found (message 1)")
+def _frames_of(messages: Iterable[can.Message], bad: BadFrames | None) -> Frames:
+    """8-byte data frames of python-can messages; error/remote and other lengths counted."""
+    ts, ids, data, ext = [], [], [], []
+    for msg in messages:
+        if msg.is_error_frame or msg.is_remote_frame:
+            if bad is not None:
+                bad.reader_unknown += 1
+                bad.add("unknown_id")
+            continue
+        payload = bytes(msg.data)
+        if len(payload) != 8:
+            if bad is not None:
+                bad.add("wrong_dlc")
+            continue
+        ts.append(round(msg.timestamp * 1e6))
+        ids.append(msg.arbitration_id & CAN_EFF_MASK)
+        data.append(payload)
+        ext.append(bool(msg.is_extended_id))
     arr = np.frombuffer(b"".join(data), np.uint8).reshape(-1, 8).copy()
-    return Frames(np.asarray(ts, np.int64), np.asarray(ids, np.uint32), arr)
+    return Frames(np.asarray(ts, np.int64), np.asarray(ids, np.uint32), arr, np.asarray(ext, bool))
+
+
+def _read_python_can(path: Path, bad: BadFrames | None) -> Frames:
+    """Frames via python-can: ``LogReader`` as is when ``bad`` is None (the reference), else
+    the counted readers (ASC lines classified first, BLF checked against its header)."""
+    suffix = log_suffix(path)
+    messages: list[can.Message] = []
+    try:
+        if bad is not None and suffix in (".asc", ".asc.gz"):
+            messages = _read_asc_counted(path, bad)
+        elif bad is not None and suffix == ".blf":
+            messages = _read_blf_counted(path, bad)
+        else:
+            messages.extend(can.LogReader(str(path)))
+            if bad is not None:
+                bad.lines = len(messages)
+    except LogParseError:
+        raise
+    except Exception as exc:  # python-can raises many types on junk; all mean "not a log"
+        at = len(messages) + 1
+        raise LogParseError(f"{path}: not a readable CAN log at record {at} ({exc!r})") from exc
+    frames = _frames_of(messages, bad)
+    if not len(frames):
+        raise LogParseError(f"{path}: no CAN frame found ({(bad and bad.first_bad) or 'record 1'})")
+    return frames
+
+
+# ASC lines (python-can's ASCWriter and Vector's format): what each one is
+_ASC_META = re.compile(
+    r"^(date\s|base\s|//|(no\s+)?internal\s+events|begin\s+triggerblock|end\s+triggerblock"
+    r"|\d+\.\d+\s+start\s+of\s+measurement)",
+    re.IGNORECASE,
+)
+_ASC_EVENT = re.compile(r"^(\d+\.\d+)\s+(\S+)\s+(.*)$")
+_ASC_WORD = re.compile(r"^[A-Za-z][A-Za-z0-9]*:?(\s|$)")
+
+
+def _asc_frame_outcome(rest: str, base: int) -> str:
+    """'ok', a bad kind, or 'other' (a non-frame event) for an event line after the channel."""
+    tokens = rest.split()
+    if tokens and tokens[0].lower().startswith("errorframe"):
+        return "ok"  # python-can yields an error frame: counted as reader_unknown
+    if len(tokens) < 2 or tokens[1] not in ("Rx", "Tx"):
+        return "other" if _ASC_WORD.match(rest) else "truncated_line"
+    digits = "0123456789abcdefABCDEF" if base == 16 else "0123456789"
+    ident = tokens[0][:-1] if tokens[0][-1:] in ("x", "X") else tokens[0]
+    if not ident or any(c not in digits for c in ident):
+        return "bad_hex"
+    if len(tokens) < 3 or tokens[2].lower() not in ("d", "r"):
+        return "truncated_line"
+    if tokens[2].lower() == "r":
+        return "ok"  # remote frame: reader_unknown
+    if len(tokens) < 4 or any(c not in digits for c in tokens[3]):
+        return "truncated_line" if len(tokens) < 4 else "bad_hex"
+    dlc = int(tokens[3], base)
+    payload = tokens[4 : 4 + dlc]
+    if len(payload) < dlc:
+        return "truncated_line"
+    if any(len(b) > 2 or any(c not in digits for c in b) for b in payload):
+        return "bad_hex"
+    return "ok"
+
+
+def _read_asc_counted(path: Path, bad: BadFrames) -> list[can.Message]:
+    """ASC messages with every line accounted for: frames (to python-can), header and other
+    events (``blank_lines``), malformed lines counted by kind with the first one named."""
+    text = _read_bytes(path).decode("utf-8", errors="replace")
+    lines = text.splitlines()
+    base, passed, frame_lines, first_bad = 16, [], 0, ""
+    for number, raw in enumerate(lines, start=1):
+        line = raw.strip()
+        event = _ASC_EVENT.match(line)
+        if not line or _ASC_META.match(line):
+            bad.blank_lines += 1
+            if line.lower().startswith("base "):
+                base = 10 if " dec" in line.lower() else 16
+            passed.append(raw)
+            continue
+        if event is None:
+            outcome = "truncated_line"
+        elif event.group(2) == "CANFD":
+            outcome = "ok"  # python-can reads it; a payload other than 8 bytes is wrong_dlc
+        elif event.group(2).isdigit():
+            outcome = _asc_frame_outcome(event.group(3), base)
+        else:
+            outcome = "other"
+        if outcome == "ok":
+            passed.append(raw)
+            frame_lines += 1
+        elif outcome == "other":
+            bad.blank_lines += 1
+        else:
+            bad.add(outcome)
+            first_bad = first_bad or f"line {number}: {outcome}: {line[:80]!r}"
+    bad.lines, bad.first_bad = len(lines), first_bad
+    unparseable = bad["truncated_line"] + bad["bad_hex"]
+    if unparseable > MAX_UNPARSEABLE_FRACTION * max(len(lines) - bad.blank_lines, 1):
+        raise LogParseError(f"{path}: {unparseable} lines are not ASC frames; first: {first_bad}")
+    return list(can.ASCReader(io.StringIO("\n".join(passed) + "\n")))
+
+
+def _read_blf_counted(path: Path, bad: BadFrames) -> list[can.Message]:
+    """BLF messages, checked against the header: a file shorter than its header says is
+    truncated, and the objects it lost are counted (``truncated_record``)."""
+    reader = can.BLFReader(str(path))
+    messages: list[can.Message] = []
+    try:
+        messages.extend(reader)
+    except (BLFParseError, zlib.error, struct.error) as exc:
+        bad.first_bad = f"record {len(messages) + 1}: {exc!r}"
+    declared = int(reader.object_count)
+    short = Path(path).stat().st_size < int(reader.file_size)
+    if short or bad.first_bad:
+        lost = max(declared - len(messages), 0)
+        bad.add("truncated_record", lost)
+        bad.first_bad = bad.first_bad or f"record {len(messages) + 1}: file ends early"
+        bad.lines = len(messages) + lost
+    else:  # objects python-can does not read (other event types) are not frames
+        bad.lines = max(declared, len(messages))
+        bad.blank_lines += bad.lines - len(messages)
+    return messages
 
 
 def _isolated_outliers(t: np.ndarray, jump_us: int) -> np.ndarray:
@@ -609,6 +744,8 @@ def format_candump(frames: Frames, channel: str = "can0", direction: str | None 
     n = len(frames)
     if n == 0:
         return b""
+    if not frames.extended.all():
+        raise ValueError("format_candump writes 29-bit ids only; use write_log_python_can")
     # python-can stamps a frame older than its predecessor with the predecessor's time
     ts = np.maximum.accumulate(np.asarray(frames.timestamp_us, dtype=np.int64))
     if ts.min() < 0:
@@ -666,14 +803,15 @@ def write_candump(
 
 
 def iter_messages(frames: Frames, channel: str = "can0") -> Iterator[can.Message]:
-    """python-can messages of a frame block (received, extended ids)."""
+    """python-can messages of a frame block (received)."""
     ts = frames.timestamp_us.tolist()
     ids = frames.can_id.tolist()
+    ext = frames.extended.tolist()
     for i in range(len(frames)):
         yield can.Message(
             timestamp=ts[i] / 1e6,
             arbitration_id=ids[i],
-            is_extended_id=True,
+            is_extended_id=bool(ext[i]),
             is_rx=True,
             dlc=8,
             data=frames.data[i].tobytes(),
@@ -701,8 +839,10 @@ def write_log(
     p = Path(path)
     suffixes = [s.lower() for s in p.suffixes]
     fmt = fmt or "".join(suffixes[-2:] if suffixes[-1:] == [".gz"] else suffixes[-1:]).lstrip(".")
-    if fmt in ("log", "log.gz"):
+    if fmt in ("log", "log.gz") and frames.extended.all():
         return write_candump(p, frames, channel)
+    if fmt in ("log", "log.gz"):  # 11-bit ids: python-can's writer (3-digit ids)
+        return write_log_python_can(p, frames, channel)
     if fmt in ("asc", "blf", "asc.gz", "python-can"):
         return write_log_python_can(p, frames, channel)
     raise ValueError(f"unknown log format {fmt!r} for {p}")

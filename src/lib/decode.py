@@ -178,22 +178,67 @@ def _resolve(db: Database, spec: SignalSpec) -> tuple[Message, Signal]:
     return msg, sig
 
 
+STANDARD_KEY = 1 << 40  # matching keys of 11-bit ids sit above every J1939 (PGN, SA) key
+RULE_J1939 = "J1939: PGN and source address (priority ignored)"
+RULE_STANDARD = "11-bit id: the full identifier"
+
+
 def _pgn_sa(can_id: np.ndarray | int) -> np.ndarray:
-    """Matching key (PGN << 8 | SA) of ids: priority and (for PDU1) destination ignored."""
+    """Matching key (PGN << 8 | SA) of 29-bit ids: priority and (for PDU1) destination ignored."""
     _, pgn, sa, _ = bus.j1939_fields_array(np.atleast_1d(np.asarray(can_id, dtype=np.uint32)))
     return pgn.astype(np.int64) << 8 | sa.astype(np.int64)
 
 
-# --------------------------------------------------------------------------- decoding
+def frame_keys(frames: bus.Frames) -> np.ndarray:
+    """Matching key of every frame: J1939 (PGN, SA) for 29-bit ids, the full id for 11-bit."""
+    if not len(frames):
+        return np.zeros(0, np.int64)
+    standard = STANDARD_KEY | frames.can_id.astype(np.int64)
+    return np.where(frames.extended, _pgn_sa(frames.can_id), standard)
 
 
-def lookup_message(db: Database, can_id: int) -> Message | None:
-    """The DBC message a frame id belongs to, by (PGN, SA) as ``decode_signals`` matches it."""
-    key = int(_pgn_sa(can_id)[0])
-    for message in db.messages:
-        if int(_pgn_sa(message.frame_id)[0]) == key:
-            return message
-    return None
+def message_key(message: Message) -> int:
+    """The key frames of ``message`` carry (see ``frame_keys``)."""
+    if message.is_extended_frame:
+        return int(_pgn_sa(message.frame_id)[0])
+    return STANDARD_KEY | int(message.frame_id)
+
+
+def match_rules(db: Database, specs: Sequence[SignalSpec]) -> pd.DataFrame:
+    """Each mapped message, its id and the rule that matches frames to it (decode report).
+
+    Refuses a mapping in which two mapped messages share a key: their frames could not be told
+    apart (e.g. two 29-bit messages with one PGN and source address but other priorities).
+    """
+    rows, owner = [], {}
+    for spec in specs:
+        msg, _ = _resolve(db, spec)
+        key = message_key(msg)
+        if owner.setdefault(key, msg.name) != msg.name:
+            raise ValueError(
+                f"messages {owner[key]} and {msg.name} of the mapping match the same frames "
+                f"({RULE_J1939 if msg.is_extended_frame else RULE_STANDARD}): map only one"
+            )
+        rows.append(
+            {
+                "message": msg.name,
+                "frame_id": f"0x{msg.frame_id:0{8 if msg.is_extended_frame else 3}X}",
+                "rule": RULE_J1939 if msg.is_extended_frame else RULE_STANDARD,
+            }
+        )
+    return pd.DataFrame(rows).drop_duplicates("message").reset_index(drop=True)
+
+
+def lookup_message(db: Database, can_id: int, extended: bool = True) -> Message | None:
+    """The DBC message a frame id belongs to, by the rule ``decode_signals`` matches it with."""
+    one = bus.Frames(
+        np.zeros(1, np.int64),
+        np.asarray([can_id], np.uint32),
+        np.zeros((1, 8), np.uint8),
+        np.asarray([extended]),
+    )
+    key = int(frame_keys(one)[0])
+    return next((m for m in db.messages if message_key(m) == key), None)
 
 
 def _raw_bits(word_le: np.ndarray, word_be: np.ndarray, sig: Signal) -> np.ndarray:
@@ -219,11 +264,12 @@ def decode_signals(
 ) -> tuple[dict[str, tuple[np.ndarray, np.ndarray]], bus.BadFrames]:
     """Vectorized decode: feature -> (t_s epoch seconds, SI value); n/a raw -> NaN (counted).
 
-    Frames are matched to messages by (PGN, SA), priority ignored; unmatched frames count as
-    ``unknown_id``.
+    Frames are matched to messages by ``frame_keys`` (J1939 (PGN, SA) for 29-bit ids, priority
+    ignored; the full id for 11-bit ones); unmatched frames count as ``unknown_id``.
     """
     bad = bus.BadFrames()
-    keys = _pgn_sa(frames.can_id) if len(frames) else np.zeros(0, np.int64)
+    match_rules(db, specs)  # refuses messages whose frames cannot be told apart
+    keys = frame_keys(frames)
     order = np.argsort(keys, kind="stable")
     sorted_keys = keys[order]
     t_s = frames.timestamp_s
@@ -233,7 +279,7 @@ def decode_signals(
     for spec in specs:
         msg, sig = _resolve(db, spec)
         factor = si_factor(msg.name, sig.name, sig.unit, spec.feature)
-        key = int(_pgn_sa(msg.frame_id)[0])
+        key = message_key(msg)
         used.add(key)
         if key not in cache:
             lo, hi = np.searchsorted(sorted_keys, [key, key + 1])
@@ -264,17 +310,18 @@ def decode_signals(
 def decode_signals_reference(
     frames: bus.Frames, db: Database, specs: Sequence[SignalSpec]
 ) -> tuple[dict[str, tuple[np.ndarray, np.ndarray]], bus.BadFrames]:
-    """Per-frame cantools decode (``lookup_message`` by (PGN, SA)); tests and benchmark only."""
+    """Per-frame cantools decode (matched as ``decode_signals`` does); tests and benchmark only."""
     bad = bus.BadFrames()
     resolved = [(s, *_resolve(db, s)) for s in specs]
     by_msg: dict[str, list] = {}
     for spec, msg, sig in resolved:
         by_msg.setdefault(msg.name, []).append((spec, sig))
-    index = {int(_pgn_sa(m.frame_id)[0]): m for m in db.messages if m.name in by_msg}
+    index = {message_key(m): m for m in db.messages if m.name in by_msg}
+    keys = frame_keys(frames)
     rows: dict[str, tuple[list, list]] = {s.feature: ([], []) for s in specs}
     ts = frames.timestamp_s
     for i in range(len(frames)):
-        msg = index.get(int(_pgn_sa(int(frames.can_id[i]))[0]))
+        msg = index.get(int(keys[i]))
         if msg is None:
             bad.add("unknown_id")
             continue
