@@ -55,3 +55,15 @@ def scratch_project(tmp_path: Path) -> Path:
         ["raise ValueError('the boom fell off')"],
     )
     return tmp_path
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config) -> None:  # noqa: ANN001, ARG001
+    """After the run: which bad-input kinds the decode corpus covered (tests/test_decode_corpus)."""
+    import sys
+
+    corpus = sys.modules.get("_corpus")
+    if corpus is None or not corpus.COVERED:
+        return
+    terminalreporter.section("decode corpus: bad-input kinds covered")
+    for line in corpus.coverage_table():
+        terminalreporter.write_line(line)

@@ -11,6 +11,7 @@ import cantools
 import numpy as np
 import pandas as pd
 import pytest
+from _corpus import covers
 from _mapping import params_signal_mapping
 from cantools.database.conversion import BaseConversion
 from hypothesis import HealthCheck, given, settings
@@ -172,6 +173,7 @@ def test_known_values_round_trip(tmp_path: Path) -> None:
 # --------------------------------------------------------------------------- bad input
 
 
+@covers("truncated_line", "bad_hex", "wrong_dlc")
 def test_bad_lines_each_counted(tmp_path: Path) -> None:
     frames = session_frames()
     lines = candump_lines(frames)
@@ -192,6 +194,7 @@ def test_bad_lines_each_counted(tmp_path: Path) -> None:
     assert bad.lines == n + 1
 
 
+@covers("unknown_id")
 def test_unknown_ids_counted_and_ignored() -> None:
     frames = session_frames()
     names = [getattr(dec.lookup_message(DB, int(c)), "name", None) for c in frames.can_id]
@@ -214,6 +217,7 @@ def test_priority_bits_ignored() -> None:
         np.testing.assert_array_equal(a[f][1], b[f][1])
 
 
+@covers("not_available")
 def test_not_available_becomes_nan(tmp_path: Path) -> None:
     t = np.arange(0.0, 2.0, 0.01)
     p = np.full(t.size, 5000.0)
@@ -239,6 +243,7 @@ def test_non_monotonic_sorted_and_counted(tmp_path: Path) -> None:
     assert (np.diff(got.timestamp_us) >= 0).all() and bad.unaccounted() == 0
 
 
+@covers("gap")
 def test_gap_is_nan_and_masked_not_interpolated(tmp_path: Path) -> None:
     frames = session_frames()
     t = frames.timestamp_s - frames.timestamp_s[0]
@@ -260,6 +265,7 @@ def test_gap_is_nan_and_masked_not_interpolated(tmp_path: Path) -> None:
     assert table["gap_positive_pressure_pa"].sum() >= math.floor(0.55 * 40)
 
 
+@covers("bus_off")
 def test_bus_off_period_counted(tmp_path: Path) -> None:
     frames = session_frames()
     t = frames.timestamp_s - frames.timestamp_s[0]
@@ -315,15 +321,7 @@ def test_reader_property_corrupted_text(tmp_path: Path, ops: list) -> None:
         assert str(path) in str(exc)
         return
     n_lines = text.count(b"\n") + (not text.endswith(b"\n")) if text else 0
-    accounted = (
-        bad.frames
-        + bad.blank_lines
-        + bad["truncated_line"]
-        + bad["bad_hex"]
-        + bad["wrong_dlc"]
-        + bad.reader_unknown
-    )
-    assert bad.lines == n_lines == accounted and len(got) == bad.frames
+    assert bad.lines == n_lines and bad.unaccounted() == 0 and len(got) == bad.frames
     kept = set(
         zip(got.timestamp_us.tolist(), got.can_id.tolist(), map(bytes, got.data), strict=True)
     )

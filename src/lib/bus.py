@@ -195,6 +195,7 @@ DROPPED_KINDS: tuple[str, ...] = (  # frames in the file that are not kept, by w
     "clock_jump_frames",
     "duplicate_time",
 )
+MAX_EXCURSION_FRAMES = 8  # a longer run off the time line is a clock jump, not a glitch
 END_GLITCH_S = 3600.0  # a first/last frame this far from the rest of the log is a clock glitch
 MAX_SECONDS_DIGITS = 11  # epoch seconds beyond year 5138: a broken clock, not a time
 TEXT_SUFFIXES = (".log", ".log.gz")
@@ -608,23 +609,26 @@ def _read_blf_counted(path: Path, bad: BadFrames) -> list[can.Message]:
     return messages
 
 
-def _isolated_outliers(t: np.ndarray, jump_us: int) -> np.ndarray:
-    """Indices of single frames far off both neighbours, which agree with each other."""
-    if t.size < 3:
-        return np.zeros(0, np.int64)
-    prev, nxt, bridge = t[1:-1] - t[:-2], t[2:] - t[1:-1], t[2:] - t[:-2]
-    inner = (
-        np.flatnonzero(
-            (np.abs(prev) > jump_us) & (np.abs(nxt) > jump_us) & (np.abs(bridge) <= jump_us)
-        )
-        + 1
-    )
-    ends, far_us = [], int(END_GLITCH_S * 1e6)  # a last frame after a long silence is real
-    if abs(t[1] - t[0]) > far_us and abs(t[2] - t[1]) <= jump_us:
-        ends.append(0)
-    if abs(t[-1] - t[-2]) > far_us and abs(t[-2] - t[-3]) <= jump_us:
-        ends.append(t.size - 1)
-    return np.unique(np.concatenate([inner, np.asarray(ends, np.int64)]))
+def _time_excursions(t: np.ndarray, jump_us: int) -> np.ndarray:
+    """Indices of short runs (at most ``MAX_EXCURSION_FRAMES``) stamped more than ``jump_us``
+    away from the frames around them, which agree with each other; at the ends of the log,
+    runs ``END_GLITCH_S`` away from the rest."""
+    breaks = np.flatnonzero(np.abs(np.diff(t)) > jump_us)  # a break lies between i and i + 1
+    out: list[int] = []
+    for a, b in zip(breaks[:-1], breaks[1:], strict=True):
+        if b - a <= MAX_EXCURSION_FRAMES and abs(int(t[b + 1]) - int(t[a])) <= jump_us:
+            out.extend(range(a + 1, b + 1))
+    far_us = int(END_GLITCH_S * 1e6)  # a first/last frame after a long silence is real
+    if breaks.size:
+        first, last = int(breaks[0]), int(breaks[-1])
+        if first + 1 <= MAX_EXCURSION_FRAMES and abs(int(t[first + 1]) - int(t[first])) > far_us:
+            out.extend(range(0, first + 1))
+        if (
+            t.size - 1 - last <= MAX_EXCURSION_FRAMES
+            and abs(int(t[last + 1]) - int(t[last])) > far_us
+        ):
+            out.extend(range(last + 1, t.size))
+    return np.unique(np.asarray(out, np.int64))
 
 
 def _backward_runs(t: np.ndarray, jump_us: int) -> list[tuple[int, int, int]]:
@@ -649,9 +653,10 @@ def _backward_runs(t: np.ndarray, jump_us: int) -> list[tuple[int, int, int]]:
 def repair_time(frames: Frames, bad: BadFrames, max_jump_s: float) -> Frames:
     """The time-base policy, in file order; every dropped frame counted, every break noted.
 
-    1. A single frame stamped more than ``max_jump_s`` away from both neighbours (which agree)
-       is a clock glitch: dropped (``time_outlier``), so one frame stamped in 2286 costs one
-       frame, not the rest of the log; so is a first or last frame ``END_GLITCH_S`` away.
+    1. A few frames (at most ``MAX_EXCURSION_FRAMES``) stamped more than ``max_jump_s`` away
+       from the frames around them, which agree with each other, are a clock glitch: dropped
+       (``time_outlier``), so one frame stamped in 2286 costs one frame, not the rest of the
+       log; so are a first or last few frames ``END_GLITCH_S`` away from the rest.
     2. A clock that jumps back by more than ``max_jump_s``: the frames from the jump until the
        clock is back at the time it had reached are dropped (``clock_jump_frames``, events in
        ``clock_jumps``); their stamps overlap data already kept, so merging them would mix two
@@ -663,7 +668,7 @@ def repair_time(frames: Frames, bad: BadFrames, max_jump_s: float) -> Frames:
     """
     jump_us = int(round(max_jump_s * 1e6))
     keep = np.ones(len(frames), dtype=bool)
-    outliers = _isolated_outliers(frames.timestamp_us, jump_us)
+    outliers = _time_excursions(frames.timestamp_us, jump_us)
     keep[outliers] = False
     bad.add("time_outlier", outliers.size)
     frames = frames.take(np.flatnonzero(keep))
