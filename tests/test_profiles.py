@@ -54,3 +54,36 @@ def test_apply_profile_writes_params_and_refuses_to_stack(project_root, tmp_path
 def test_unknown_profile_lists_known(project_root: Path) -> None:
     with pytest.raises(StageError, match="default, smoke, thesis"):
         profiles.load_overlay("fast", project_root)
+
+
+def test_merge_refuses_a_value_for_a_section_and_back() -> None:
+    with pytest.raises(StageError, match="'s' to a value, but the default has a section"):
+        profiles.merge({"s": {"x": 1}}, {"s": 3})
+    with pytest.raises(StageError, match="'a' to a section, but the default has a value"):
+        profiles.merge({"a": 1}, {"a": {"x": 1}})
+
+
+def _git_project(project_root: Path, tmp_path: Path) -> Path:
+    import subprocess
+
+    root = _copy_project(project_root, tmp_path)
+    for args in (
+        ["init", "-q"],
+        ["add", "params.yaml"],
+        ["-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "default"],
+    ):
+        subprocess.run(["git", *args], cwd=root, check=True)
+    return root
+
+
+def test_reapplying_a_profile_picks_up_edits_to_its_overlay(project_root, tmp_path) -> None:
+    root = _git_project(project_root, tmp_path)
+    profiles.apply_profile("smoke", root)
+    overlay = yaml.safe_load((root / "profiles" / "smoke.yaml").read_text())
+    overlay["seed"] = 4242
+    (root / "profiles" / "smoke.yaml").write_text(yaml.safe_dump(overlay))
+    profiles.apply_profile("smoke", root)  # already applied: rebuilt from the committed default
+    params = load_params(root)
+    assert params["seed"] == 4242 and params["profile"] == "smoke"
+    default = yaml.safe_load((project_root / "params.yaml").read_text())
+    assert params["decode"] == profiles.merge(default, overlay)["decode"]

@@ -83,3 +83,38 @@ def test_make_offline_strips_external_scripts() -> None:
     )
     out = st.make_offline(html)
     assert "cdn.example" not in out and "var local = 1;" in out
+
+
+def test_a_killed_runner_takes_its_kernel_with_it(scratch_project: Path) -> None:
+    """SIGTERM to ``python -m lib.stage`` ends the notebook kernel too: nothing keeps writing."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from conftest import make_notebook
+
+    beat = scratch_project / "beat.txt"
+    make_notebook(
+        scratch_project / "notebooks" / "00_demo.ipynb",
+        "seed = 1\nn_items = 1\nlabel = 'a'\nstage = 'demo'",
+        [
+            "import time\nwhile True:\n"
+            f"    open({str(beat)!r}, 'a').write('x')\n    time.sleep(0.05)"
+        ],
+    )
+    env = {**os.environ, "PYTHONPATH": str(Path(st.__file__).resolve().parents[1])}
+    runner = subprocess.Popen(
+        [sys.executable, "-m", "lib.stage", "demo"], cwd=scratch_project, env=env
+    )
+    deadline = time.monotonic() + 120
+    while not beat.exists() and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert beat.exists(), "the kernel never started"
+    runner.send_signal(signal.SIGTERM)
+    assert runner.wait(timeout=30) == 128 + signal.SIGTERM
+    time.sleep(0.3)
+    size = beat.stat().st_size
+    time.sleep(1.5)
+    assert beat.stat().st_size == size, "the kernel kept writing after the runner was killed"

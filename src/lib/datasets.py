@@ -35,6 +35,7 @@ import pandas as pd
 from sklearn.preprocessing import RobustScaler
 
 from lib.decode import FEATURES, INDEX_NAME
+from lib.manifest import parse_flag
 
 LABEL_COLUMN = "weighbridge_payload_kg"
 FULL_SCALE_COLUMN = "full_scale_load_kg"
@@ -162,10 +163,8 @@ def load_index(decoded_dir: Path) -> pd.DataFrame:
 
 
 def _as_bool(value: Any) -> bool:
-    """A CSV boolean (True/False/1/0/yes/no) as bool."""
-    if isinstance(value, str):
-        return value.strip().lower() in ("true", "1", "yes")
-    return bool(value)
+    """A CSV boolean, parsed strictly (``lib.manifest.parse_flag``): anything else is an error."""
+    return parse_flag(value, f"{INDEX_NAME}, column calibration")
 
 
 def _run_bounds(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -55,7 +55,14 @@ def merge(base: Mapping[str, Any], overlay: Mapping[str, Any], where: str = "") 
         path = f"{where}{key}"
         if key not in merged:
             raise StageError(f"profile sets {path!r}, which the default params.yaml does not have")
-        if isinstance(value, Mapping) and isinstance(merged[key], Mapping):
+        if isinstance(value, Mapping) != isinstance(merged[key], Mapping):
+            kinds = ("a section", "a value")
+            have, give = (
+                kinds[not isinstance(merged[key], Mapping)],
+                kinds[not isinstance(value, Mapping)],
+            )
+            raise StageError(f"profile sets {path!r} to {give}, but the default has {have} there")
+        if isinstance(value, Mapping):
             merged[key] = merge(merged[key], value, f"{path}.")
         else:
             merged[key] = copy.deepcopy(value)
@@ -74,8 +81,34 @@ def current_profile(root: Path | None = None) -> str:
     return str(load_params(root).get("profile", DEFAULT))
 
 
+def default_params(root: Path | None = None) -> dict[str, Any]:
+    """The default profile's parameters: ``params.yaml`` when it holds them, else the
+    committed ``params.yaml`` (git), so a profile is always built from the default."""
+    root = root or project_root()
+    if current_profile(root) == DEFAULT:
+        return load_params(root)
+    try:
+        text = subprocess.run(
+            ["git", "show", "HEAD:params.yaml"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout
+    except (OSError, subprocess.CalledProcessError) as error:
+        raise StageError(
+            "params.yaml holds another profile and the committed default cannot be read from "
+            f"git ({error}); restore the default params.yaml first"
+        ) from None
+    params = yaml.safe_load(text) or {}
+    if params.get("profile", DEFAULT) != DEFAULT:
+        raise StageError("the committed params.yaml is not the default profile")
+    return params
+
+
 def apply_profile(name: str, root: Path | None = None) -> Path:
-    """Write profile ``name`` into ``params.yaml`` (from the default, which must be in place)."""
+    """Write profile ``name`` into ``params.yaml``: the default with the overlay, rebuilt
+    every time, so an edit to ``profiles/<name>.yaml`` always takes effect."""
     root = root or project_root()
     held = current_profile(root)
     if held not in (DEFAULT, name):
@@ -83,9 +116,7 @@ def apply_profile(name: str, root: Path | None = None) -> Path:
             f"params.yaml holds profile {held!r}; run `git checkout params.yaml` first to "
             f"return to the default, then `make repro PROFILE={name}`"
         )
-    if held == name:
-        return root / "params.yaml"
-    params = profile_params(name, load_params(root), root)
+    params = profile_params(name, default_params(root), root)
     path = root / "params.yaml"
     path.write_text(HEADER.format(name=name) + yaml.safe_dump(params, sort_keys=False))
     return path

@@ -11,10 +11,12 @@ Run one stage with ``python -m lib.stage <stage>`` (what ``dvc.yaml`` calls).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
 import re
+import signal
 import sys
 import time
 from collections.abc import Mapping
@@ -271,12 +273,39 @@ def run_stage(stage: str, root: Path | None = None) -> dict[str, Any]:
     return {"stage": stage, "wall_s": wall_s, "executed": executed, "html": html}
 
 
+def _descendants(pid: int) -> list[int]:
+    """Every process below ``pid`` (Linux ``/proc``), children before grandchildren."""
+    found, queue = [], [pid]
+    while queue:
+        parent = queue.pop(0)
+        for task in Path(f"/proc/{parent}/task").glob("*"):
+            try:
+                children = [int(c) for c in (task / "children").read_text().split()]
+            except OSError:
+                continue
+            found.extend(children)
+            queue.extend(children)
+    return found
+
+
+def _end_with_the_runner(signum: int, _frame: object) -> None:
+    """On SIGTERM/SIGHUP: stop the notebook kernel (and what it started) with the runner, so a
+    killed stage leaves no process writing its outputs behind."""
+    for pid in reversed(_descendants(os.getpid())):
+        with contextlib.suppress(OSError):  # it may have ended by itself meanwhile
+            os.kill(pid, signal.SIGKILL)
+    print(f"error: stage stopped by signal {signum}; its kernel was ended", file=sys.stderr)
+    os._exit(128 + signum)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Command line: ``python -m lib.stage <stage>``."""
     args = sys.argv[1:] if argv is None else argv
     if len(args) != 1:
         print("usage: python -m lib.stage <stage>", file=sys.stderr)
         return 2
+    for signum in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(signum, _end_with_the_runner)
     try:
         run_stage(args[0])
     except StageError as error:
