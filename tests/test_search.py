@@ -1,25 +1,35 @@
-"""lib.search: search space, resumable sqlite studies, pruning, tables and the best config."""
+"""lib.search: search space, resumable sqlite and PostgreSQL studies, refusal of a stored study
+of another search, pruning, tables and the best config."""
 
 from __future__ import annotations
 
+import itertools
 import multiprocessing
 import os
 import time
+from collections.abc import Iterator
+from dataclasses import replace
 from pathlib import Path
 
 import optuna
 import pytest
 import torch
 from _fakes import FakeSequences
+from _postgres import PostgresServer, PostgresUnavailableError
 from optuna.trial import TrialState
 
 from lib.models import PayloadRegressor, RegressorConfig, count_parameters, keras_equivalent_count
 from lib.search import (
     DROPOUT_CHOICES,
     LR_RANGE,
+    OBJECTIVE_ATTR,
+    STUDY_ATTR,
     WIDTH_MULTIPLIERS,
+    SearchObjective,
+    StudyMismatchError,
     TrialSeededRandomSampler,
     best_config,
+    data_fingerprint,
     make_objective,
     make_study,
     run_search,
@@ -43,14 +53,36 @@ def data() -> tuple[FakeSequences, FakeSequences]:
     return train, val
 
 
-def tiny_objective(data: tuple[FakeSequences, FakeSequences], epochs: int = 2):
+@pytest.fixture(scope="module")
+def postgres_server() -> Iterator[PostgresServer]:
+    """A private PostgreSQL cluster for this module (installed with apt if missing and root)."""
+    try:
+        server = PostgresServer.start()
+    except PostgresUnavailableError as reason:
+        pytest.skip(f"no PostgreSQL server can be installed here: {reason}")
+    yield server
+    server.stop()
+
+
+_DATABASES = itertools.count()
+
+
+@pytest.fixture()
+def postgres_url(postgres_server: PostgresServer) -> str:
+    """URL of a new, empty database of the private server (one per test)."""
+    return postgres_server.create_database(f"search_{os.getpid()}_{next(_DATABASES)}")
+
+
+def tiny_objective(
+    data: tuple[FakeSequences, FakeSequences], epochs: int = 2, base: RegressorConfig = BASE
+) -> SearchObjective:
     train, val = data
     return make_objective(
         train,
         val,
         n_features=3,
         length=LENGTH,
-        base=BASE,
+        base=base,
         epochs=epochs,
         batch_size=32,
         patience=2,
@@ -204,6 +236,122 @@ def test_make_study_settings_and_validation() -> None:
         make_study("bad", None, seed=0, min_epochs=1, max_epochs=2, reduction_factor=1)
 
 
+def test_same_seed_same_trials_whatever_the_study_name(tmp_path: Path) -> None:
+    """The sampler ignores the study name, and make_study keeps the name as given: optuna's
+    HyperbandPruner picks trial k's bracket from crc32(f"{name}_{k}"), so a rewritten name
+    would change which trials are pruned, and with it the default pipeline's results."""
+
+    def params(name: str, storage: str | None) -> list[dict]:
+        study = make_study(name, storage, seed=11, min_epochs=1, max_epochs=9)
+        assert study.study_name == name
+        study.optimize(sample_only, n_trials=12)
+        return [t.params for t in study.trials]
+
+    first = params("specific", None)
+    assert params("specific-0123abcd", None) == first
+    assert params("other", storage_url(tmp_path / "kept.db")) == first
+
+
+def test_recording_the_search_leaves_its_trials_unchanged(data) -> None:
+    """run_search records a SearchObjective's fingerprint; with the same objective unwrapped
+    (nothing recorded) a fresh study gets the same trials, pruning included."""
+    objective = tiny_objective(data, epochs=3)
+    recorded = make_study("specific", None, seed=3, min_epochs=1, max_epochs=3)
+    plain = make_study("specific", None, seed=3, min_epochs=1, max_epochs=3)
+    run_search(recorded, objective, n_trials=5, progress=None)
+    run_search(plain, lambda trial: objective(trial), n_trials=5, progress=None)
+    assert recorded.user_attrs[OBJECTIVE_ATTR] == objective.fingerprint
+    assert OBJECTIVE_ATTR not in plain.user_attrs
+    assert recorded.user_attrs[STUDY_ATTR] == plain.user_attrs[STUDY_ATTR]
+    for ours, theirs in zip(recorded.trials, plain.trials, strict=True):
+        assert (ours.params, ours.state, ours.value) == (theirs.params, theirs.state, theirs.value)
+        assert ours.intermediate_values == theirs.intermediate_values
+
+
+def test_data_fingerprint_follows_the_windows_not_the_object() -> None:
+    one = FakeSequences(n_logs=2, samples_per_log=20, length=LENGTH, seed=1)
+    digest = data_fingerprint(one)
+    assert data_fingerprint(FakeSequences(n_logs=2, samples_per_log=20, length=LENGTH, seed=1)) == (
+        digest
+    )
+    assert data_fingerprint(FakeSequences(n_logs=2, samples_per_log=20, length=LENGTH, seed=2)) != (
+        digest
+    )
+    one.features[7, 1] += 1e-3  # one sample value
+    assert data_fingerprint(one) != digest
+    one.features[7, 1] -= 1e-3
+    assert data_fingerprint(one) == digest
+    one.starts = one.starts[1:]  # one window fewer
+    assert data_fingerprint(one) != digest
+    two = FakeSequences(n_logs=2, samples_per_log=20, length=LENGTH, seed=1)
+    two.feature_names = ["f0_payload", "f1_sine", "other"]
+    assert data_fingerprint(two) != digest
+
+
+def test_a_kept_sqlite_study_of_another_search_is_refused(tmp_path: Path, data) -> None:
+    """The incident: a width-1.0 run loaded a full width-0.1 study and returned its best."""
+    url = storage_url(tmp_path / "kept.db")
+    study = make_study("specific", url, seed=0, min_epochs=1, max_epochs=1)
+    assert run_search(study, tiny_objective(data, epochs=1), n_trials=2, progress=None) == 2
+    before = best_config(study)
+
+    # a new process, new objects, same search: resumes (and extends)
+    fresh = (
+        FakeSequences(n_logs=4, samples_per_log=30, length=LENGTH, seed=0),
+        FakeSequences(n_logs=2, samples_per_log=20, length=LENGTH, seed=1),
+    )
+    again = make_study("specific", url, seed=0, min_epochs=1, max_epochs=1)
+    assert run_search(again, tiny_objective(fresh, epochs=1), n_trials=2, progress=None) == 2
+
+    wider = tiny_objective(data, epochs=1, base=replace(BASE, width=0.05))
+    with pytest.raises(StudyMismatchError, match=r"base\.width: stored 0\.02, now 0\.05"):
+        run_search(again, wider, n_trials=2, progress=None)  # the study is full: still refused
+    other_val = (data[0], FakeSequences(n_logs=2, samples_per_log=20, length=LENGTH, seed=9))
+    with pytest.raises(StudyMismatchError, match=r"val: stored .[0-9a-f]{64}., now"):
+        run_search(again, tiny_objective(other_val, epochs=1), n_trials=3, progress=None)
+    with pytest.raises(StudyMismatchError, match="epochs: stored 1, now 2"):
+        run_search(again, tiny_objective(data, epochs=2), n_trials=3, progress=None)
+    with pytest.raises(StudyMismatchError, match="seed: stored 0, now 1"):
+        make_study("specific", url, seed=1, min_epochs=1, max_epochs=1)
+    with pytest.raises(StudyMismatchError, match="max_epochs: stored 1, now 3"):
+        make_study("specific", url, seed=0, min_epochs=1, max_epochs=3)
+    assert len(again.trials) == 2 and best_config(again) == before  # nothing added or changed
+
+    # another name in the same storage is another study: the wider search starts afresh there
+    wide_study = make_study("specific-wide", url, seed=0, min_epochs=1, max_epochs=1)
+    assert run_search(wide_study, wider, n_trials=1, progress=None) == 1
+    assert best_config(wide_study)[0].width == 0.05
+
+
+def test_a_stored_study_without_a_record_is_refused_unless_empty(tmp_path: Path) -> None:
+    """Studies made by older code or other tools cannot be checked, so only empty ones load."""
+    url = storage_url(tmp_path / "legacy.db")
+    optuna.create_study(study_name="old", storage=url).optimize(sample_only, n_trials=1)
+    with pytest.raises(StudyMismatchError, match="holds 1 trials but no 'lib.search.study'"):
+        make_study("old", url, seed=0, min_epochs=1, max_epochs=2)
+    optuna.create_study(study_name="empty", storage=url)
+    adopted = make_study("empty", url, seed=0, min_epochs=1, max_epochs=2)
+    assert adopted.user_attrs[STUDY_ATTR]["max_epochs"] == 2
+
+    # trials of a hand-written objective, then make_objective's: its record is missing
+    hand = make_study("hand", url, seed=0, min_epochs=1, max_epochs=2)
+    run_search(hand, sample_only, n_trials=1, progress=None)
+    fake = SearchObjective(sample_only, {"version": 1})
+    with pytest.raises(StudyMismatchError, match="no 'lib.search.objective' record"):
+        run_search(hand, fake, n_trials=2, progress=None)
+
+
+def test_a_postgresql_study_of_another_width_is_refused(postgres_url: str, data) -> None:
+    """The incident on the storage it happened on: a PostgreSQL study outlives its run."""
+    study = make_study("specific", postgres_url, seed=0, min_epochs=1, max_epochs=1)
+    assert run_search(study, tiny_objective(data, epochs=1), n_trials=1, progress=None) == 1
+    again = make_study("specific", postgres_url, seed=0, min_epochs=1, max_epochs=1)
+    assert run_search(again, tiny_objective(data, epochs=1), n_trials=1, progress=None) == 1
+    wide = tiny_objective(data, epochs=1, base=replace(BASE, width=1.0))
+    with pytest.raises(StudyMismatchError, match=r"base\.width: stored 0\.02, now 1\.0"):
+        run_search(again, wide, n_trials=1, progress=None)
+
+
 def _worker(url: str, n_trials: int, barrier_dir: str) -> None:
     """One search worker process with a cheap objective (no training); starts its trials only
     once both workers are up, so the test does not depend on process start-up times."""
@@ -223,9 +371,8 @@ def _worker(url: str, n_trials: int, barrier_dir: str) -> None:
     run_search(study, objective, n_trials, progress=None)
 
 
-def test_two_worker_processes_share_one_sqlite_study(tmp_path: Path) -> None:
-    """Two processes on one storage URL fill one study together (thesis-scale searches)."""
-    url = storage_url(tmp_path / "shared.db")
+def _two_workers_fill_one_study(url: str, tmp_path: Path) -> None:
+    """Two spawned processes on one storage URL fill one study of 8 trials together."""
     make_study("shared", url, seed=5, min_epochs=1, max_epochs=3)  # create it once
     ctx = multiprocessing.get_context("spawn")
     workers = [ctx.Process(target=_worker, args=(url, 8, str(tmp_path))) for _ in range(2)]
@@ -238,3 +385,14 @@ def test_two_worker_processes_share_one_sqlite_study(tmp_path: Path) -> None:
     done = [t for t in study.trials if t.state == TrialState.COMPLETE]
     assert 8 <= len(done) <= 9  # each worker stops at the shared total (one may overshoot)
     assert len({t.user_attrs["pid"] for t in done}) == 2  # both workers contributed
+
+
+def test_two_worker_processes_share_one_sqlite_study(tmp_path: Path) -> None:
+    """Two processes on one sqlite file fill one study together (a few workers, one machine)."""
+    _two_workers_fill_one_study(storage_url(tmp_path / "shared.db"), tmp_path)
+
+
+def test_two_worker_processes_share_one_postgresql_study(postgres_url: str, tmp_path: Path) -> None:
+    """Two processes on one PostgreSQL URL, as the README offers for workers on several
+    machines, fill one study together (a real server on localhost, plain postgresql:// URL)."""
+    _two_workers_fill_one_study(postgres_url, tmp_path)

@@ -15,22 +15,56 @@ workers on one machine and local disk (not a network file system), a server data
 ``run_search`` counts finished (complete or pruned) trials in the storage, so re-running resumes
 a study instead of duplicating it; a trial left RUNNING by a killed worker does not count.
 
+A stored study of another search is refused, not resumed. A persistent storage (a PostgreSQL
+server, a kept sqlite file) outlives the run that filled it, and a study name alone does not say
+what was searched: a width-1.0 run once loaded the finished width-0.1 study of the same name and
+returned its best config. So the study records what it searched, as study user attrs, and every
+later load compares:
+
+- ``make_study`` records ``"lib.search.study"``: seed, ``min_epochs``, ``max_epochs``,
+  ``reduction_factor`` (sampler and pruner settings);
+- ``make_objective`` returns a ``SearchObjective`` whose ``fingerprint`` holds the search-space
+  constants (``search_space()``), the base config (``width`` included), ``n_features``,
+  ``length``, ``epochs``, ``batch_size``, ``patience``, seed, ``max_train_windows`` and a sha256
+  of the training and of the validation windows (``data_fingerprint``); ``run_search`` records
+  it as ``"lib.search.objective"`` before its first trial, or checks it, even when the study
+  already holds ``n_trials`` (the case that returned a stale best config).
+
+A difference, or a study with trials but no record (made by older code or other tools), raises
+``StudyMismatchError`` naming the differing fields; use another study name or storage, or delete
+the old study (``optuna delete-study``). Callers of ``make_study`` + ``make_objective`` +
+``run_search`` get this without passing anything new; a hand-written objective gets only the
+``make_study`` part. ``n_trials``, ``timeout_s``, the device and progress callbacks are not
+recorded: extending a study or moving it to another machine is resuming. Workers on several
+machines must see bit-identical windows (share the data, e.g. ``dvc pull``, rather than
+recomputing them on different CPUs): a worker whose windows differ is refused.
+
+Why refuse rather than name the study from a hash of the space: optuna's ``HyperbandPruner``
+assigns trial k to a bracket by ``crc32(f"{study_name}_{k}")``, so the name decides which trials
+are pruned when; a hashed name would change every search's results, the default pipeline run's
+too. The sampler ignores the name (below), and the records are study user attrs that neither
+sampler nor pruner reads, so a fresh study searches exactly as before. Not caught: two workers
+with different searches that start the same *new* study at the same instant (each re-reads its
+record after writing it, which catches all but a few milliseconds of overlap).
+
 Determinism: the sampler (``TrialSeededRandomSampler``, a ``RandomSampler``) draws trial k's
-parameters from a generator seeded by (seed, k, parameter name) alone, so the same seed gives the
-same configurations trial by trial, and a study resumed in a new process continues the sequence
-instead of repeating its first draws (a plain seeded ``RandomSampler`` restarts its stream in
-every process). Each trial's weights and shuffles are seeded with ``seed + trial.number``. With
-parallel workers which worker runs which trial, and so the hyperband comparisons (a trial is
-judged against those finished before it), depend on timing: the deterministic default is one
-worker.
+parameters from a generator seeded by (seed, k, parameter name) alone, not the study name, so
+the same seed gives the same configurations trial by trial, and a study resumed in a new process
+continues the sequence instead of repeating its first draws (a plain seeded ``RandomSampler``
+restarts its stream in every process). Each trial's weights and shuffles are seeded with
+``seed + trial.number``. With parallel workers which worker runs which trial, and so the
+hyperband comparisons (a trial is judged against those finished before it), depend on timing:
+the deterministic default is one worker.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import zlib
-from collections.abc import Callable
-from dataclasses import replace
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -59,6 +93,11 @@ WIDTH_MULTIPLIERS = (0.5, 1.0, 1.5)  # of the base config's dense_in, rnn_units,
 LR_RANGE = (3e-4, 3e-3)  # log-uniform
 MULTIPLIED_FIELDS = ("dense_in", "rnn_units", "conv_filters")
 FINISHED_STATES = (TrialState.COMPLETE, TrialState.PRUNED)
+# Study user attrs recording what a study searched (see the module docstring); bump the version
+# when the meaning of a recorded field changes, so older studies are refused, not misread.
+FINGERPRINT_VERSION = 1
+STUDY_ATTR = "lib.search.study"
+OBJECTIVE_ATTR = "lib.search.objective"
 TABLE_COLUMNS = (
     "number",
     "state",
@@ -70,6 +109,97 @@ TABLE_COLUMNS = (
     "n_parameters_keras",
     "duration_s",
 )
+
+
+class StudyMismatchError(ValueError):
+    """A stored study was made for another search: resuming it would mix two searches."""
+
+
+def search_space() -> dict[str, Any]:
+    """The search-space constants of ``suggest_config``, JSON-able, for a study's record."""
+    return {
+        "rnn": list(RNN_CHOICES),
+        "bool": list(BOOL_CHOICES),
+        "dropout": list(DROPOUT_CHOICES),
+        "width_multipliers": list(WIDTH_MULTIPLIERS),
+        "multiplied_fields": list(MULTIPLIED_FIELDS),
+        "lr_log_range": list(LR_RANGE),
+    }
+
+
+def data_fingerprint(data: SequenceData) -> str:
+    """sha256 (hex) of the windows a search trains or validates on, as training reads them.
+
+    Covers the samples (``features``), the window starts and length, each window's label and
+    full-scale load, and the feature names: equal for the same windows in any process or
+    object, different when a single value, window or name differs.
+    """
+    digest = hashlib.sha256()
+
+    def add(values: Any) -> None:
+        array = np.ascontiguousarray(values)
+        digest.update(f"{array.dtype.str}{array.shape};".encode())
+        digest.update(array.reshape(-1).view(np.uint8))  # the bytes, without a copy
+
+    add(data.features)
+    add(data.starts)
+    add(data.window_targets_kg())
+    add(data.full_scale_kg())
+    digest.update(json.dumps([int(data.length), list(data.feature_names)]).encode())
+    return digest.hexdigest()
+
+
+def _jsonable(value: Mapping[str, Any]) -> dict[str, Any]:
+    """``value`` as it reads back from any optuna storage (RDB storages keep JSON)."""
+    return json.loads(json.dumps(value))
+
+
+def _differences(stored: Any, expected: Any, prefix: str = "") -> list[str]:
+    """``key: stored X, now Y`` for each differing leaf of two JSON-able dicts (nested dots)."""
+    if not (isinstance(stored, dict) and isinstance(expected, dict)):
+        if stored == expected:
+            return []
+        return [f"{prefix or 'record'}: stored {stored!r}, now {expected!r}"]
+    lines = []
+    for key in sorted(set(stored) | set(expected)):
+        name = f"{prefix}.{key}" if prefix else key
+        if key not in stored:
+            lines.append(f"{name}: not stored, now {expected[key]!r}")
+        elif key not in expected:
+            lines.append(f"{name}: stored {stored[key]!r}, not now")
+        else:
+            lines.extend(_differences(stored[key], expected[key], name))
+    return lines
+
+
+def check_study_record(study: optuna.Study, key: str, expected: Mapping[str, Any]) -> None:
+    """Record ``expected`` under study user attr ``key``, or check the record already there.
+
+    A new study (no record, no trial) gets the record; it is read back after writing so that
+    of two workers writing different records at once, the one overwritten is refused. A record
+    that differs, or trials without a record, raise ``StudyMismatchError``.
+    """
+    expected = _jsonable(expected)
+    advice = (
+        "resume it with the same settings and data, use another study name or storage, or "
+        f"delete it (optuna delete-study --study-name {study.study_name!r} --storage <url>)"
+    )
+    stored = study.user_attrs.get(key)
+    if stored is None:
+        n_trials = len(study.get_trials(deepcopy=False))
+        if n_trials:
+            raise StudyMismatchError(
+                f"study {study.study_name!r} holds {n_trials} trials but no {key!r} record (made "
+                f"by older code or another tool): cannot tell what it searched; {advice}"
+            )
+        study.set_user_attr(key, expected)
+        stored = study.user_attrs.get(key)
+    if stored != expected:
+        details = "; ".join(_differences(stored, expected)) or "records differ"
+        raise StudyMismatchError(
+            f"study {study.study_name!r} in this storage was made for another search "
+            f"({details}); {advice}"
+        )
 
 
 class TrialSeededRandomSampler(optuna.samplers.RandomSampler):
@@ -137,12 +267,17 @@ def make_study(
     max_epochs: int,
     reduction_factor: int = 3,
 ) -> optuna.Study:
-    """Create or load (same name and storage) a minimizing study: random sampler + hyperband."""
+    """Create or load (same name and storage) a minimizing study: random sampler + hyperband.
+
+    The name is used as given (it seeds Hyperband's brackets). A new study records seed,
+    ``min_epochs``, ``max_epochs`` and ``reduction_factor``; loading a stored one made with
+    other values, or without a record, raises ``StudyMismatchError`` (module docstring).
+    """
     if not 1 <= min_epochs <= max_epochs:
         raise ValueError(f"need 1 <= min_epochs <= max_epochs, got {min_epochs}, {max_epochs}")
     if reduction_factor < 2:
         raise ValueError(f"reduction_factor must be >= 2, got {reduction_factor}")
-    return optuna.create_study(
+    study = optuna.create_study(
         study_name=study_name,
         storage=storage,
         direction="minimize",
@@ -152,6 +287,15 @@ def make_study(
         ),
         load_if_exists=True,
     )
+    record = {
+        "version": FINGERPRINT_VERSION,
+        "seed": int(seed),
+        "min_epochs": int(min_epochs),
+        "max_epochs": int(max_epochs),
+        "reduction_factor": int(reduction_factor),
+    }
+    check_study_record(study, STUDY_ATTR, record)
+    return study
 
 
 def _count(study: optuna.Study, states: tuple[TrialState, ...]) -> int:
@@ -179,6 +323,10 @@ def run_search(
 ) -> int:
     """Run trials until the study holds ``n_trials`` finished ones; return how many it holds.
 
+    A ``SearchObjective`` (``make_objective``'s) first has its fingerprint recorded in the study
+    or checked against the record there (``StudyMismatchError`` if it differs), even when the
+    study is already full, so a stored study of another search is never silently resumed.
+
     Finished = COMPLETE or PRUNED, counted in the storage, so a re-run resumes. Exceptions from
     the objective propagate (optuna records the trial as FAIL first); a FAIL without exception
     (e.g. a NaN value) is logged and does not count. Stops early at ``timeout_s`` seconds.
@@ -187,6 +335,8 @@ def run_search(
     """
     if n_trials < 0:
         raise ValueError(f"n_trials must be >= 0, got {n_trials}")
+    if isinstance(objective, SearchObjective):
+        check_study_record(study, OBJECTIVE_ATTR, objective.fingerprint)
     missing = n_trials - _count(study, FINISHED_STATES)
     log = progress if progress is not None else (lambda _line: None)
     if missing > 0:
@@ -211,6 +361,21 @@ def run_search(
     return finished
 
 
+@dataclass(frozen=True)
+class SearchObjective:
+    """``make_objective``'s objective: a callable trial -> val MAE (kg) plus what it searches.
+
+    ``fingerprint`` (JSON-able) is what ``run_search`` records in, or checks against, a study.
+    """
+
+    function: Callable[[optuna.Trial], float]
+    fingerprint: dict[str, Any] = field(default_factory=dict)
+
+    def __call__(self, trial: optuna.Trial) -> float:
+        """Run one trial."""
+        return self.function(trial)
+
+
 def make_objective(
     train: SequenceData,
     val: SequenceData,
@@ -225,12 +390,28 @@ def make_objective(
     *,
     device: torch.device | str | None = None,
     progress: Callable[[str], None] | None = None,
-) -> Callable[[optuna.Trial], float]:
+) -> SearchObjective:
     """Objective: train the trial's architecture, report val MAE (kg) per epoch, return the best.
 
     User attrs per trial: config (dict), lr, n_parameters (PyTorch), n_parameters_keras, and on
     completion best_epoch and stopped_early. ``progress`` gets train_regressor's epoch lines.
+    Its ``fingerprint``: every argument but ``device`` and ``progress`` (which do not change
+    what is searched), the data as ``data_fingerprint``s, and ``search_space()``.
     """
+    fingerprint = {
+        "version": FINGERPRINT_VERSION,
+        "space": search_space(),
+        "base": base.to_dict(),
+        "n_features": int(n_features),
+        "length": int(length),
+        "epochs": int(epochs),
+        "batch_size": int(batch_size),
+        "patience": int(patience),
+        "seed": int(seed),
+        "max_train_windows": None if max_train_windows is None else int(max_train_windows),
+        "train": data_fingerprint(train),
+        "val": data_fingerprint(val),
+    }
 
     def objective(trial: optuna.Trial) -> float:
         config, train_kwargs = suggest_config(trial, base)
@@ -264,7 +445,7 @@ def make_objective(
         trial.set_user_attr("stopped_early", result.stopped_early)
         return result.best_val_mae_kg
 
-    return objective
+    return SearchObjective(objective, _jsonable(fingerprint))
 
 
 def trials_table(study: optuna.Study) -> pd.DataFrame:
