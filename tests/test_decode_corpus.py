@@ -420,3 +420,17 @@ def test_conservation_kept_plus_counted_equals_records(
 def test_every_bad_kind_has_a_case() -> None:
     missing = [k for k in bus.BAD_KINDS if k not in COVERED]
     assert not missing, f"bad-frame kinds without a corpus case: {missing}"
+
+
+def test_an_os_error_on_one_log_is_listed_with_its_file(tmp_path: Path, monkeypatch) -> None:
+    raw = make_raw_dir(tmp_path)
+    real = bus.read_frames
+
+    def flaky(path: Path, max_jump_s: float = 0.25):  # noqa: ANN202
+        if path.name == "L60H_001.log":
+            raise OSError(5, "Input/output error")
+        return real(path, max_jump_s)
+
+    monkeypatch.setattr(bus, "read_frames", flaky)
+    with pytest.raises(ValueError, match=r"1 log\(s\).*L60H_001 \(.*L60H_001\.log\): OSError"):
+        dec.decode_dataset(raw, tmp_path / "out", SPECS, progress=None)
