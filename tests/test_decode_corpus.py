@@ -432,5 +432,5 @@ def test_an_os_error_on_one_log_is_listed_with_its_file(tmp_path: Path, monkeypa
         return real(path, max_jump_s)
 
     monkeypatch.setattr(bus, "read_frames", flaky)
-    with pytest.raises(ValueError, match=r"1 log\(s\).*L60H_001 \(.*L60H_001\.log\): OSError"):
+    with pytest.raises(ValueError, match=r"(?s)1 log\(s\).*L60H_001 \(.*L60H_001\.log\): OSError"):
         dec.decode_dataset(raw, tmp_path / "out", SPECS, progress=None)
