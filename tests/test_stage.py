@@ -118,3 +118,23 @@ def test_a_killed_runner_takes_its_kernel_with_it(scratch_project: Path) -> None
     size = beat.stat().st_size
     time.sleep(1.5)
     assert beat.stat().st_size == size, "the kernel kept writing after the runner was killed"
+
+
+def test_wall_clock_figures_go_to_timing_not_metrics(scratch_project: Path) -> None:
+    from conftest import make_notebook
+
+    st.record_timing("demo", {"stale": 1.0}, scratch_project)  # a previous run's figure
+    make_notebook(
+        scratch_project / "notebooks" / "00_demo.ipynb",
+        "seed = 1\nn_items = 1\nlabel = 'a'\nstage = 'demo'",
+        [
+            "import lib.stage as st",
+            "st.write_metrics(stage, {'n_items': n_items})\n"
+            "st.record_timing(stage, {'sequences_per_s': 1234.5})",
+        ],
+    )
+    st.run_stage("demo", scratch_project)
+    timing = json.loads(st.timing_path("demo", scratch_project).read_text())
+    assert timing["sequences_per_s"] == 1234.5 and timing["wall_s"] > 0 and "stale" not in timing
+    metrics = json.loads(st.metrics_path("demo", scratch_project).read_text())
+    assert metrics == {"n_items": 3}

@@ -505,6 +505,16 @@ def check_manifest(manifest: pd.DataFrame, logs_dir: Path) -> None:
         raise ValueError("manifest and logs disagree:\n  " + "\n  ".join(problems))
 
 
+def load_dbc(path: Path) -> Database:
+    """The DBC file, or an error naming it (cantools' own errors do not say which file)."""
+    import cantools
+
+    try:
+        return cantools.database.load_file(str(path))
+    except (OSError, ValueError, cantools.database.UnsupportedDatabaseFormatError) as exc:
+        raise ValueError(f"{path}: cannot read the DBC ({exc})") from exc
+
+
 def decode_dataset(
     raw_dir: Path,
     out_dir: Path,
@@ -522,11 +532,9 @@ def decode_dataset(
     Reads only ``raw_dir`` (DBC, manifest, machine table, logs); the manifest's simulator-only
     columns (e.g. ``true_payload_kg``) are never carried over. All failing logs in one error.
     """
-    import cantools
-
     raw_dir, out_dir = Path(raw_dir), Path(out_dir)
     check_grid_settings(rate_hz, max_gap_s, method)  # before anything is deleted
-    db = cantools.database.load_file(str(raw_dir / dbc_name))
+    db = load_dbc(raw_dir / dbc_name)
     manifest = tables.read_manifest(raw_dir / manifest_name)
     machines = tables.read_machines(raw_dir / machines_name)
     unknown = sorted(set(manifest["machine"]) - set(machines["machine"]))

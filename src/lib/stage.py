@@ -155,6 +155,19 @@ def figure_dir(stage: str, root: Path | None = None) -> Path:
     return path
 
 
+def record_timing(stage: str, values: Mapping[str, Any], root: Path | None = None) -> Path:
+    """Add wall-clock figures of this run (speeds, real-time factors) to its timing file.
+
+    They vary from run to run on the same machine, so they are kept out of the DVC metrics
+    (``dvc metrics diff`` would always show them); the runner adds ``wall_s`` at the end.
+    """
+    path = timing_path(stage, root)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    current = json.loads(path.read_text()) if path.is_file() else {}
+    path.write_text(json.dumps({**current, **_plain(dict(values), "timing")}, indent=2) + "\n")
+    return path
+
+
 def _plain(value: Any, where: str) -> Any:
     """JSON-ready copy of ``value``; numpy scalars become numbers, NaN is refused."""
     if isinstance(value, Mapping):
@@ -238,6 +251,8 @@ def run_stage(stage: str, root: Path | None = None) -> dict[str, Any]:
     executed.parent.mkdir(parents=True, exist_ok=True)
     metrics = metrics_path(stage, root)
     metrics.unlink(missing_ok=True)
+    timing = timing_path(stage, root)
+    timing.unlink(missing_ok=True)  # the notebook may add figures with ``record_timing``
     _use_own_kernel()
     started = time.perf_counter()
     print(f"[{stage}] running {source.relative_to(root)} with {len(parameters)} parameters")
@@ -266,9 +281,7 @@ def run_stage(stage: str, root: Path | None = None) -> dict[str, Any]:
         ) from None
     if not metrics.is_file():
         raise StageError(f"stage {stage!r} finished but did not write {metrics}")
-    timing = timing_path(stage, root)
-    timing.parent.mkdir(parents=True, exist_ok=True)
-    timing.write_text(json.dumps({"stage": stage, "wall_s": round(wall_s, 2)}) + "\n")
+    record_timing(stage, {"stage": stage, "wall_s": round(wall_s, 2)}, root)
     print(f"[{stage}] done in {wall_s:.1f} s -> {html.relative_to(root)}")
     return {"stage": stage, "wall_s": wall_s, "executed": executed, "html": html}
 

@@ -262,14 +262,21 @@ class GenerationReport:
         )
 
     def metrics(self, machines: Sequence[str]) -> dict[str, Any]:
-        """The generation's part of the stage metrics: logs per machine, hours, logs, frames and
-        the realtime factor (wall clock, so it varies between runs)."""
+        """The generation's part of the stage metrics: logs per machine, hours, logs, frames
+        (the realtime factor is wall clock, so it goes to ``timing``, not the metrics)."""
         manifest = self.manifest
         return {
             "machines": manifest.groupby("machine").size().reindex(list(machines)).to_dict(),
             "hours": self.simulated_s / 3600,
             "logs": len(manifest),
             "frames": int(manifest.n_frames.sum()),
+        }
+
+    def timing(self) -> dict[str, float]:
+        """The generation's wall-clock figures (they vary between runs: not DVC metrics)."""
+        return {
+            "simulated_s": self.simulated_s,
+            "generate_wall_s": self.wall_s,
             "realtime_factor": self.realtime_factor,
         }
 
