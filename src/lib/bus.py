@@ -36,13 +36,17 @@ first ones, ``lib.decode`` the rest:
 from __future__ import annotations
 
 import gzip
+import io
 import re
+import struct
+import zlib
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import can
 import numpy as np
+from can.io.blf import BLFParseError
 
 # --------------------------------------------------------------------------- J1939 identifiers
 
@@ -110,11 +114,20 @@ def raw_not_available(length: int) -> int:
 
 @dataclass(frozen=True)
 class Frames:
-    """A block of extended 8-byte CAN frames: epoch microseconds, 29-bit ids, payload bytes."""
+    """A block of 8-byte CAN frames: epoch microseconds, ids, payload bytes, id kind.
+
+    ``extended`` tells 29-bit from 11-bit (standard) ids, which decoders match by different
+    rules; it defaults to all extended (J1939).
+    """
 
     timestamp_us: np.ndarray  # int64, microseconds since the Unix epoch
-    can_id: np.ndarray  # uint32, 29-bit
+    can_id: np.ndarray  # uint32, 29-bit (extended) or 11-bit (standard)
     data: np.ndarray  # uint8, shape (n, 8)
+    extended: np.ndarray | None = None  # bool per frame; None: all extended
+
+    def __post_init__(self) -> None:
+        if self.extended is None:
+            object.__setattr__(self, "extended", np.ones(self.can_id.shape[0], dtype=bool))
 
     def __len__(self) -> int:
         return int(self.can_id.shape[0])
@@ -139,11 +152,14 @@ class Frames:
             np.concatenate([p.timestamp_us for p in parts]),
             np.concatenate([p.can_id for p in parts]),
             np.concatenate([p.data for p in parts]),
+            np.concatenate([p.extended for p in parts]),
         )
 
     def take(self, index: np.ndarray) -> Frames:
         """Subset / re-order."""
-        return Frames(self.timestamp_us[index], self.can_id[index], self.data[index])
+        return Frames(
+            self.timestamp_us[index], self.can_id[index], self.data[index], self.extended[index]
+        )
 
     def sorted(self) -> Frames:
         """Time order (stable: ties keep their order)."""
@@ -156,12 +172,32 @@ BAD_KINDS: tuple[str, ...] = (
     "truncated_line",
     "bad_hex",
     "wrong_dlc",
+    "bad_time",
+    "truncated_record",
     "unknown_id",
     "not_available",
     "non_monotonic",
+    "time_outlier",
+    "clock_jump_frames",
+    "clock_jumps",
+    "duplicate_time",
     "gap",
+    "edge_gap",
     "bus_off",
 )
+DROPPED_KINDS: tuple[str, ...] = (  # frames in the file that are not kept, by why
+    "truncated_line",
+    "bad_hex",
+    "wrong_dlc",
+    "bad_time",
+    "truncated_record",
+    "time_outlier",
+    "clock_jump_frames",
+    "duplicate_time",
+)
+MAX_EXCURSION_FRAMES = 8  # a longer run off the time line is a clock jump, not a glitch
+END_GLITCH_S = 3600.0  # a first/last frame this far from the rest of the log is a clock glitch
+MAX_SECONDS_DIGITS = 11  # epoch seconds beyond year 5138: a broken clock, not a time
 TEXT_SUFFIXES = (".log", ".log.gz")
 PYTHON_CAN_SUFFIXES = (".asc", ".asc.gz", ".blf")
 LOG_SUFFIXES = TEXT_SUFFIXES + PYTHON_CAN_SUFFIXES
@@ -178,9 +214,12 @@ class LogParseError(ValueError):
 class BadFrames:
     """Counts of every bad-frame kind (``BAD_KINDS``) plus reader bookkeeping.
 
-    ``lines`` = text lines (or python-can messages) read, ``blank_lines`` = empty ones,
-    ``frames`` = frames kept; for a text log ``lines == frames + blank_lines + truncated_line +
-    bad_hex + wrong_dlc + reader_unknown`` (``reader_unknown``: error/remote frames).
+    ``lines`` = records in the file (text lines, or python-can messages plus the lines it
+    skipped), ``blank_lines`` = empty or header lines, ``frames`` = frames kept,
+    ``reader_unknown`` = error/remote frames. Conservation: ``lines == blank_lines + frames +
+    reader_unknown + sum(DROPPED_KINDS)``; ``unaccounted()`` is what breaks it (0 when every
+    dropped frame is counted). ``breaks_s``: epoch times where the time base was broken (a
+    clock jump), which the resampler masks.
     """
 
     counts: dict[str, int] = field(default_factory=lambda: dict.fromkeys(BAD_KINDS, 0))
@@ -189,6 +228,7 @@ class BadFrames:
     frames: int = 0
     reader_unknown: int = 0
     first_bad: str = ""
+    breaks_s: list[float] = field(default_factory=list)
 
     def add(self, kind: str, n: int = 1) -> None:
         """Count ``n`` occurrences of ``kind`` (a typo'd kind is an error, not a new key)."""
@@ -207,7 +247,13 @@ class BadFrames:
         out.frames = self.frames or other.frames
         out.reader_unknown = self.reader_unknown + other.reader_unknown
         out.first_bad = self.first_bad or other.first_bad
+        out.breaks_s = [*self.breaks_s, *other.breaks_s]
         return out
+
+    def unaccounted(self) -> int:
+        """Records of the file neither kept nor counted as dropped (0 unless a reader is wrong)."""
+        dropped = sum(self.counts[k] for k in DROPPED_KINDS)
+        return self.lines - self.blank_lines - self.frames - self.reader_unknown - dropped
 
     def as_dict(self) -> dict[str, int]:
         """Counts only, in ``BAD_KINDS`` order (one row of the bad-frames table)."""
@@ -239,7 +285,7 @@ def _usec(frac: bytes) -> int:
     return (int(frac) * 10**6 + 10 ** len(frac) // 2) // 10 ** len(frac)
 
 
-def _parse_line_slow(line: bytes) -> tuple[str, tuple[int, int, bytes] | None]:
+def _parse_line_slow(line: bytes) -> tuple[str, tuple[int, int, bytes, bool] | None]:
     """One candump line -> (outcome, frame); outcome 'ok', 'blank', 'reader_unknown' or a kind."""
     s = line.strip()
     if not s:
@@ -250,6 +296,8 @@ def _parse_line_slow(line: bytes) -> tuple[str, tuple[int, int, bytes] | None]:
     sec, frac, _, cid_s, data = m.group(1, 2, 3, 4, 5)
     if not cid_s:
         return "truncated_line", None
+    if len(sec.lstrip(b"0")) > MAX_SECONDS_DIGITS:
+        return "bad_time", None
     if not _IS_HEX.match(cid_s) or len(cid_s) > 8:
         return "bad_hex", None
     if data[:1] == b"#":  # CAN FD: '##<flags><data>'
@@ -266,7 +314,8 @@ def _parse_line_slow(line: bytes) -> tuple[str, tuple[int, int, bytes] | None]:
     if len(data) != 16:
         return "wrong_dlc", None
     t_us = int(sec) * 1_000_000 + _usec(frac)
-    return "ok", (t_us, cid & CAN_EFF_MASK, bytes.fromhex(data.decode()))
+    extended = len(cid_s) > 3  # candump (and python-can): 3 hex digits = an 11-bit id
+    return "ok", (t_us, cid & CAN_EFF_MASK, bytes.fromhex(data.decode()), extended)
 
 
 def _fast_group(arr: np.ndarray, starts: np.ndarray, length: int, template: bytes) -> tuple:
@@ -279,6 +328,10 @@ def _fast_group(arr: np.ndarray, starts: np.ndarray, length: int, template: byte
     dot = template.index(b".")
     hash_ = template.index(b"#")
     rows = arr[starts[:, None] + np.arange(length)]
+    if dot - 1 > MAX_SECONDS_DIGITS:  # would overflow int64 seconds: the slow path counts it
+        n = rows.shape[0]
+        empty = np.zeros(n, np.int64), np.zeros(n, np.uint32), np.zeros((n, 8), np.uint8)
+        return (np.zeros(n, dtype=bool), *empty)
     ok = (rows[:, 0] == ord("(")) & (rows[:, dot] == ord(".")) & (rows[:, close] == ord(")"))
     ok &= (rows[:, close + 1] == ord(" ")) & (rows[:, hash_ - 9] == ord(" "))
     ok &= rows[:, hash_] == ord("#")
@@ -339,7 +392,7 @@ def parse_candump(buf: bytes, name: str = "<bytes>") -> tuple[Frames, BadFrames]
     n_lines = int(starts.size)
     bad = BadFrames(lines=n_lines)
     done = np.zeros(n_lines, dtype=bool)
-    t_parts, id_parts, data_parts, line_parts = [], [], [], []
+    t_parts, id_parts, data_parts, line_parts, ext_parts = [], [], [], [], []
     values, counts = np.unique(lengths[lengths > 0], return_counts=True)
     for length in values[np.argsort(-counts)][:4]:
         idx = np.flatnonzero(lengths == length)
@@ -354,7 +407,8 @@ def parse_candump(buf: bytes, name: str = "<bytes>") -> tuple[Frames, BadFrames]
         id_parts.append(cid[ok])
         data_parts.append(data[ok])
         line_parts.append(idx[ok])
-    slow_t, slow_id, slow_data, slow_line = [], [], [], []
+        ext_parts.append(np.ones(int(ok.sum()), dtype=bool))  # the template has an 8-digit id
+    slow_t, slow_id, slow_data, slow_line, slow_ext = [], [], [], [], []
     first_bad = ""
     for i in np.flatnonzero(~done):
         line = buf[starts[i] : ends[i]]
@@ -363,6 +417,7 @@ def parse_candump(buf: bytes, name: str = "<bytes>") -> tuple[Frames, BadFrames]
             slow_t.append(frame[0])
             slow_id.append(frame[1])
             slow_data.append(frame[2])
+            slow_ext.append(frame[3])
             slow_line.append(i)
         elif outcome == "blank":
             bad.blank_lines += 1
@@ -371,13 +426,14 @@ def parse_candump(buf: bytes, name: str = "<bytes>") -> tuple[Frames, BadFrames]
             bad.add("unknown_id")
         else:
             bad.add(outcome)
-            if not first_bad and outcome in ("truncated_line", "bad_hex"):
+            if not first_bad and outcome in DROPPED_KINDS:
                 first_bad = f"line {i + 1}: {outcome}: {line[:80]!r}"
     if slow_t:
         t_parts.append(np.asarray(slow_t, np.int64))
         id_parts.append(np.asarray(slow_id, np.uint32))
         data_parts.append(np.frombuffer(b"".join(slow_data), np.uint8).reshape(-1, 8))
         line_parts.append(np.asarray(slow_line, np.int64))
+        ext_parts.append(np.asarray(slow_ext, dtype=bool))
     bad.first_bad = first_bad
     if not t_parts:
         where = first_bad or "line 1: empty file"
@@ -388,6 +444,7 @@ def parse_candump(buf: bytes, name: str = "<bytes>") -> tuple[Frames, BadFrames]
         np.concatenate(t_parts)[order],
         np.concatenate(id_parts)[order],
         np.concatenate(data_parts)[order],
+        np.concatenate(ext_parts)[order],
     )
     bad.frames = len(frames)
     unparseable = bad["truncated_line"] + bad["bad_hex"]
@@ -409,54 +466,253 @@ def _read_bytes(path: Path) -> bytes:
         raise LogParseError(f"{path}: cannot read ({exc})") from exc
 
 
-def _read_python_can(path: Path, bad: BadFrames | None) -> Frames:
-    """Frames via ``can.LogReader``; non-8-byte and error/remote frames counted in ``bad``."""
-    ts, ids, data = [], [], []
-    n = 0
-    try:
-        reader = can.LogReader(str(path))
-        for msg in reader:
-            n += 1
-            if msg.is_error_frame or msg.is_remote_frame:
-                if bad is not None:
-                    bad.reader_unknown += 1
-                    bad.add("unknown_id")
-                continue
-            payload = bytes(msg.data)
-            if len(payload) != 8:
-                if bad is not None:
-                    bad.add("wrong_dlc")
-                continue
-            ts.append(round(msg.timestamp * 1e6))
-            ids.append(msg.arbitration_id & CAN_EFF_MASK)
-            data.append(payload)
-    except Exception as exc:  # python-can raises many types on junk; all mean "not a log"
-        raise LogParseError(f"{path}: not a readable CAN log at message {n + 1} ({exc!r})") from exc
-    if bad is not None:
-        bad.lines = n
-    if not ts:
-        raise LogParseError(f"{path}: no CAN frame found (message 1)")
+def _frames_of(messages: Iterable[can.Message], bad: BadFrames | None) -> Frames:
+    """8-byte data frames of python-can messages; error/remote and other lengths counted."""
+    ts, ids, data, ext = [], [], [], []
+    for msg in messages:
+        if msg.is_error_frame or msg.is_remote_frame:
+            if bad is not None:
+                bad.reader_unknown += 1
+                bad.add("unknown_id")
+            continue
+        payload = bytes(msg.data)
+        if len(payload) != 8:
+            if bad is not None:
+                bad.add("wrong_dlc")
+            continue
+        ts.append(round(msg.timestamp * 1e6))
+        ids.append(msg.arbitration_id & CAN_EFF_MASK)
+        data.append(payload)
+        ext.append(bool(msg.is_extended_id))
     arr = np.frombuffer(b"".join(data), np.uint8).reshape(-1, 8).copy()
-    return Frames(np.asarray(ts, np.int64), np.asarray(ids, np.uint32), arr)
+    return Frames(np.asarray(ts, np.int64), np.asarray(ids, np.uint32), arr, np.asarray(ext, bool))
 
 
-def _sort_counted(frames: Frames, bad: BadFrames) -> Frames:
-    """Count frames stamped before an earlier frame, then stable-sort by time."""
-    t = frames.timestamp_us
-    if t.size > 1:
-        backwards = t[1:] < np.maximum.accumulate(t)[:-1]
-        n = int(backwards.sum())
-        if n:
-            bad.add("non_monotonic", n)
-            return frames.sorted()
+def _read_python_can(path: Path, bad: BadFrames | None) -> Frames:
+    """Frames via python-can: ``LogReader`` as is when ``bad`` is None (the reference), else
+    the counted readers (ASC lines classified first, BLF checked against its header)."""
+    suffix = log_suffix(path)
+    messages: list[can.Message] = []
+    try:
+        if bad is not None and suffix in (".asc", ".asc.gz"):
+            messages = _read_asc_counted(path, bad)
+        elif bad is not None and suffix == ".blf":
+            messages = _read_blf_counted(path, bad)
+        else:
+            messages.extend(can.LogReader(str(path)))
+            if bad is not None:
+                bad.lines = len(messages)
+    except LogParseError:
+        raise
+    except Exception as exc:  # python-can raises many types on junk; all mean "not a log"
+        at = len(messages) + 1
+        raise LogParseError(f"{path}: not a readable CAN log at record {at} ({exc!r})") from exc
+    frames = _frames_of(messages, bad)
+    if not len(frames):
+        raise LogParseError(f"{path}: no CAN frame found ({(bad and bad.first_bad) or 'record 1'})")
     return frames
 
 
-def read_frames(path: Path) -> tuple[Frames, BadFrames]:
-    """Frames of one log (time-sorted) and the reader's counts; format by suffix.
+# ASC lines (python-can's ASCWriter and Vector's format): what each one is
+_ASC_META = re.compile(
+    r"^(date\s|base\s|//|(no\s+)?internal\s+events|begin\s+triggerblock|end\s+triggerblock"
+    r"|\d+\.\d+\s+start\s+of\s+measurement)",
+    re.IGNORECASE,
+)
+_ASC_EVENT = re.compile(r"^(\d+\.\d+)\s+(\S+)\s+(.*)$")
+_ASC_WORD = re.compile(r"^[A-Za-z][A-Za-z0-9]*:?(\s|$)")
+
+
+def _asc_frame_outcome(rest: str, base: int) -> str:
+    """'ok', a bad kind, or 'other' (a non-frame event) for an event line after the channel."""
+    tokens = rest.split()
+    if tokens and tokens[0].lower().startswith("errorframe"):
+        return "ok"  # python-can yields an error frame: counted as reader_unknown
+    if len(tokens) < 2 or tokens[1] not in ("Rx", "Tx"):
+        return "other" if _ASC_WORD.match(rest) else "truncated_line"
+    digits = "0123456789abcdefABCDEF" if base == 16 else "0123456789"
+    ident = tokens[0][:-1] if tokens[0][-1:] in ("x", "X") else tokens[0]
+    if not ident or any(c not in digits for c in ident):
+        return "bad_hex"
+    if len(tokens) < 3 or tokens[2].lower() not in ("d", "r"):
+        return "truncated_line"
+    if tokens[2].lower() == "r":
+        return "ok"  # remote frame: reader_unknown
+    if len(tokens) < 4 or any(c not in digits for c in tokens[3]):
+        return "truncated_line" if len(tokens) < 4 else "bad_hex"
+    dlc = int(tokens[3], base)
+    payload = tokens[4 : 4 + dlc]
+    if len(payload) < dlc:
+        return "truncated_line"
+    if any(len(b) > 2 or any(c not in digits for c in b) for b in payload):
+        return "bad_hex"
+    return "ok"
+
+
+def _read_asc_counted(path: Path, bad: BadFrames) -> list[can.Message]:
+    """ASC messages with every line accounted for: frames (to python-can), header and other
+    events (``blank_lines``), malformed lines counted by kind with the first one named."""
+    text = _read_bytes(path).decode("utf-8", errors="replace")
+    lines = text.splitlines()
+    base, passed, frame_lines, first_bad = 16, [], 0, ""
+    for number, raw in enumerate(lines, start=1):
+        line = raw.strip()
+        event = _ASC_EVENT.match(line)
+        if not line or _ASC_META.match(line):
+            bad.blank_lines += 1
+            if line.lower().startswith("base "):
+                base = 10 if " dec" in line.lower() else 16
+            passed.append(raw)
+            continue
+        if event is None:
+            outcome = "truncated_line"
+        elif event.group(2) == "CANFD":
+            outcome = "ok"  # python-can reads it; a payload other than 8 bytes is wrong_dlc
+        elif event.group(2).isdigit():
+            outcome = _asc_frame_outcome(event.group(3), base)
+        else:
+            outcome = "other"
+        if outcome == "ok":
+            passed.append(raw)
+            frame_lines += 1
+        elif outcome == "other":
+            bad.blank_lines += 1
+        else:
+            bad.add(outcome)
+            first_bad = first_bad or f"line {number}: {outcome}: {line[:80]!r}"
+    bad.lines, bad.first_bad = len(lines), first_bad
+    unparseable = bad["truncated_line"] + bad["bad_hex"]
+    if unparseable > MAX_UNPARSEABLE_FRACTION * max(len(lines) - bad.blank_lines, 1):
+        raise LogParseError(f"{path}: {unparseable} lines are not ASC frames; first: {first_bad}")
+    return list(can.ASCReader(io.StringIO("\n".join(passed) + "\n")))
+
+
+def _read_blf_counted(path: Path, bad: BadFrames) -> list[can.Message]:
+    """BLF messages, checked against the header: a file shorter than its header says is
+    truncated, and the objects it lost are counted (``truncated_record``)."""
+    reader = can.BLFReader(str(path))
+    messages: list[can.Message] = []
+    try:
+        messages.extend(reader)
+    except (BLFParseError, zlib.error, struct.error) as exc:
+        bad.first_bad = f"record {len(messages) + 1}: {exc!r}"
+    declared = int(reader.object_count)
+    short = Path(path).stat().st_size < int(reader.file_size)
+    if short or bad.first_bad:
+        lost = max(declared - len(messages), 0)
+        bad.add("truncated_record", lost)
+        bad.first_bad = bad.first_bad or f"record {len(messages) + 1}: file ends early"
+        bad.lines = len(messages) + lost
+    else:  # objects python-can does not read (other event types) are not frames
+        bad.lines = max(declared, len(messages))
+        bad.blank_lines += bad.lines - len(messages)
+    return messages
+
+
+def _time_excursions(t: np.ndarray, jump_us: int) -> np.ndarray:
+    """Indices of short runs (at most ``MAX_EXCURSION_FRAMES``) stamped more than ``jump_us``
+    away from the frames around them, which agree with each other; at the ends of the log,
+    runs ``END_GLITCH_S`` away from the rest."""
+    breaks = np.flatnonzero(np.abs(np.diff(t)) > jump_us)  # a break lies between i and i + 1
+    out: list[int] = []
+    for a, b in zip(breaks[:-1], breaks[1:], strict=True):
+        if b - a <= MAX_EXCURSION_FRAMES and abs(int(t[b + 1]) - int(t[a])) <= jump_us:
+            out.extend(range(a + 1, b + 1))
+    far_us = int(END_GLITCH_S * 1e6)  # a first/last frame after a long silence is real
+    if breaks.size:
+        first, last = int(breaks[0]), int(breaks[-1])
+        if first + 1 <= MAX_EXCURSION_FRAMES and abs(int(t[first + 1]) - int(t[first])) > far_us:
+            out.extend(range(0, first + 1))
+        if (
+            t.size - 1 - last <= MAX_EXCURSION_FRAMES
+            and abs(int(t[last + 1]) - int(t[last])) > far_us
+        ):
+            out.extend(range(last + 1, t.size))
+    return np.unique(np.asarray(out, np.int64))
+
+
+def _backward_runs(t: np.ndarray, jump_us: int) -> list[tuple[int, int, int]]:
+    """(start, stop, resume_us) of each run stamped more than ``jump_us`` before the time
+    already reached: from the jump until the clock is back where it was."""
+    runs, start = [], 0
+    while start < t.size:
+        reached = np.maximum.accumulate(t[start:])
+        before = np.concatenate([[t[start]], reached[:-1]])
+        jumps = np.flatnonzero(t[start:] < before - jump_us)
+        if not jumps.size:
+            break
+        first = start + int(jumps[0])
+        resume = int(before[jumps[0]])
+        back = np.flatnonzero(t[first:] >= resume)
+        stop = first + int(back[0]) if back.size else t.size
+        runs.append((first, stop, resume))
+        start = stop
+    return runs
+
+
+def repair_time(frames: Frames, bad: BadFrames, max_jump_s: float) -> Frames:
+    """The time-base policy, in file order; every dropped frame counted, every break noted.
+
+    1. A few frames (at most ``MAX_EXCURSION_FRAMES``) stamped more than ``max_jump_s`` away
+       from the frames around them, which agree with each other, are a clock glitch: dropped
+       (``time_outlier``), so one frame stamped in 2286 costs one frame, not the rest of the
+       log; so are a first or last few frames ``END_GLITCH_S`` away from the rest.
+    2. A clock that jumps back by more than ``max_jump_s``: the frames from the jump until the
+       clock is back at the time it had reached are dropped (``clock_jump_frames``, events in
+       ``clock_jumps``); their stamps overlap data already kept, so merging them would mix two
+       moments. The seam goes to ``bad.breaks_s`` and the resampler masks it.
+    3. Smaller reorderings (buffers of merged interfaces) are kept and stably sorted
+       (``non_monotonic``: frames stamped before an earlier one).
+    4. Frames of one id with one timestamp: the first is kept, the others dropped
+       (``duplicate_time``), whatever their data.
+    """
+    jump_us = int(round(max_jump_s * 1e6))
+    keep = np.ones(len(frames), dtype=bool)
+    outliers = _time_excursions(frames.timestamp_us, jump_us)
+    keep[outliers] = False
+    bad.add("time_outlier", outliers.size)
+    frames = frames.take(np.flatnonzero(keep))
+    keep = np.ones(len(frames), dtype=bool)
+    for start, stop, resume_us in _backward_runs(frames.timestamp_us, jump_us):
+        keep[start:stop] = False
+        bad.add("clock_jump_frames", stop - start)
+        bad.add("clock_jumps")
+        bad.breaks_s.append(resume_us / 1e6)
+    frames = frames.take(np.flatnonzero(keep))
+    t = frames.timestamp_us
+    if t.size > 1:
+        backwards = int((t[1:] < np.maximum.accumulate(t)[:-1]).sum())
+        if backwards:
+            bad.add("non_monotonic", backwards)
+            frames = frames.sorted()
+    frames = _drop_duplicate_times(frames, bad)
+    bad.frames = len(frames)
+    return frames
+
+
+def _drop_duplicate_times(frames: Frames, bad: BadFrames) -> Frames:
+    """Keep the first frame of each (id, timestamp); count the others as ``duplicate_time``."""
+    if len(frames) < 2:
+        return frames
+    order = np.lexsort((frames.timestamp_us, frames.can_id))
+    same = (np.diff(frames.can_id[order].astype(np.int64)) == 0) & (
+        np.diff(frames.timestamp_us[order]) == 0
+    )
+    if not same.any():
+        return frames
+    drop = order[1:][same]
+    bad.add("duplicate_time", drop.size)
+    keep = np.ones(len(frames), dtype=bool)
+    keep[drop] = False
+    return frames.take(np.flatnonzero(keep))
+
+
+def read_frames(path: Path, max_jump_s: float = 0.25) -> tuple[Frames, BadFrames]:
+    """Frames of one log (time-sorted, ``repair_time`` applied) and the reader's counts.
 
     ``.log``/``.log.gz``: fast vectorized candump parser; ``.asc``/``.asc.gz``/``.blf``:
     python-can. Unreadable files raise ``LogParseError`` naming the file and first bad line.
+    ``max_jump_s``: the time step beyond which the clock is broken (``decode.max_gap_s``).
     """
     path = Path(path)
     suffix = log_suffix(path)
@@ -468,7 +724,7 @@ def read_frames(path: Path) -> tuple[Frames, BadFrames]:
         bad.frames = len(frames)
     else:
         raise LogParseError(f"{path}: unsupported log suffix {suffix!r}; use {LOG_SUFFIXES}")
-    return _sort_counted(frames, bad), bad
+    return repair_time(frames, bad, max_jump_s), bad
 
 
 def read_frames_reference(path: Path) -> Frames:
@@ -493,6 +749,8 @@ def format_candump(frames: Frames, channel: str = "can0", direction: str | None 
     n = len(frames)
     if n == 0:
         return b""
+    if not frames.extended.all():
+        raise ValueError("format_candump writes 29-bit ids only; use write_log_python_can")
     # python-can stamps a frame older than its predecessor with the predecessor's time
     ts = np.maximum.accumulate(np.asarray(frames.timestamp_us, dtype=np.int64))
     if ts.min() < 0:
@@ -550,14 +808,15 @@ def write_candump(
 
 
 def iter_messages(frames: Frames, channel: str = "can0") -> Iterator[can.Message]:
-    """python-can messages of a frame block (received, extended ids)."""
+    """python-can messages of a frame block (received)."""
     ts = frames.timestamp_us.tolist()
     ids = frames.can_id.tolist()
+    ext = frames.extended.tolist()
     for i in range(len(frames)):
         yield can.Message(
             timestamp=ts[i] / 1e6,
             arbitration_id=ids[i],
-            is_extended_id=True,
+            is_extended_id=bool(ext[i]),
             is_rx=True,
             dlc=8,
             data=frames.data[i].tobytes(),
@@ -585,8 +844,10 @@ def write_log(
     p = Path(path)
     suffixes = [s.lower() for s in p.suffixes]
     fmt = fmt or "".join(suffixes[-2:] if suffixes[-1:] == [".gz"] else suffixes[-1:]).lstrip(".")
-    if fmt in ("log", "log.gz"):
+    if fmt in ("log", "log.gz") and frames.extended.all():
         return write_candump(p, frames, channel)
+    if fmt in ("log", "log.gz"):  # 11-bit ids: python-can's writer (3-digit ids)
+        return write_log_python_can(p, frames, channel)
     if fmt in ("asc", "blf", "asc.gz", "python-can"):
         return write_log_python_can(p, frames, channel)
     raise ValueError(f"unknown log format {fmt!r} for {p}")

@@ -28,6 +28,7 @@ import pandas as pd
 from cantools.database.can import Database, Message, Signal
 
 from lib import bus
+from lib import manifest as tables
 
 FEATURES: tuple[str, ...] = (
     "roll_angle_rad",
@@ -46,6 +47,7 @@ FEATURES: tuple[str, ...] = (
 
 INDEX_NAME = "index.csv"  # one row per decoded log, joined with manifest and machine table
 BAD_FRAMES_NAME = "bad_frames.csv"  # one row per log, every bad-input kind counted
+BAD_FRAMES_COLUMNS = (*bus.BAD_KINDS, "frames", "frames_unaccounted")
 G_M_S2 = 9.80665
 
 # name suffix -> SI unit, longest suffix first: the study's naming convention (boom_angle_rad ...)
@@ -176,22 +178,67 @@ def _resolve(db: Database, spec: SignalSpec) -> tuple[Message, Signal]:
     return msg, sig
 
 
+STANDARD_KEY = 1 << 40  # matching keys of 11-bit ids sit above every J1939 (PGN, SA) key
+RULE_J1939 = "J1939: PGN and source address (priority ignored)"
+RULE_STANDARD = "11-bit id: the full identifier"
+
+
 def _pgn_sa(can_id: np.ndarray | int) -> np.ndarray:
-    """Matching key (PGN << 8 | SA) of ids: priority and (for PDU1) destination ignored."""
+    """Matching key (PGN << 8 | SA) of 29-bit ids: priority and (for PDU1) destination ignored."""
     _, pgn, sa, _ = bus.j1939_fields_array(np.atleast_1d(np.asarray(can_id, dtype=np.uint32)))
     return pgn.astype(np.int64) << 8 | sa.astype(np.int64)
 
 
-# --------------------------------------------------------------------------- decoding
+def frame_keys(frames: bus.Frames) -> np.ndarray:
+    """Matching key of every frame: J1939 (PGN, SA) for 29-bit ids, the full id for 11-bit."""
+    if not len(frames):
+        return np.zeros(0, np.int64)
+    standard = STANDARD_KEY | frames.can_id.astype(np.int64)
+    return np.where(frames.extended, _pgn_sa(frames.can_id), standard)
 
 
-def lookup_message(db: Database, can_id: int) -> Message | None:
-    """The DBC message a frame id belongs to, by (PGN, SA) as ``decode_signals`` matches it."""
-    key = int(_pgn_sa(can_id)[0])
-    for message in db.messages:
-        if int(_pgn_sa(message.frame_id)[0]) == key:
-            return message
-    return None
+def message_key(message: Message) -> int:
+    """The key frames of ``message`` carry (see ``frame_keys``)."""
+    if message.is_extended_frame:
+        return int(_pgn_sa(message.frame_id)[0])
+    return STANDARD_KEY | int(message.frame_id)
+
+
+def match_rules(db: Database, specs: Sequence[SignalSpec]) -> pd.DataFrame:
+    """Each mapped message, its id and the rule that matches frames to it (decode report).
+
+    Refuses a mapping in which two mapped messages share a key: their frames could not be told
+    apart (e.g. two 29-bit messages with one PGN and source address but other priorities).
+    """
+    rows, owner = [], {}
+    for spec in specs:
+        msg, _ = _resolve(db, spec)
+        key = message_key(msg)
+        if owner.setdefault(key, msg.name) != msg.name:
+            raise ValueError(
+                f"messages {owner[key]} and {msg.name} of the mapping match the same frames "
+                f"({RULE_J1939 if msg.is_extended_frame else RULE_STANDARD}): map only one"
+            )
+        rows.append(
+            {
+                "message": msg.name,
+                "frame_id": f"0x{msg.frame_id:0{8 if msg.is_extended_frame else 3}X}",
+                "rule": RULE_J1939 if msg.is_extended_frame else RULE_STANDARD,
+            }
+        )
+    return pd.DataFrame(rows).drop_duplicates("message").reset_index(drop=True)
+
+
+def lookup_message(db: Database, can_id: int, extended: bool = True) -> Message | None:
+    """The DBC message a frame id belongs to, by the rule ``decode_signals`` matches it with."""
+    one = bus.Frames(
+        np.zeros(1, np.int64),
+        np.asarray([can_id], np.uint32),
+        np.zeros((1, 8), np.uint8),
+        np.asarray([extended]),
+    )
+    key = int(frame_keys(one)[0])
+    return next((m for m in db.messages if message_key(m) == key), None)
 
 
 def _raw_bits(word_le: np.ndarray, word_be: np.ndarray, sig: Signal) -> np.ndarray:
@@ -217,11 +264,12 @@ def decode_signals(
 ) -> tuple[dict[str, tuple[np.ndarray, np.ndarray]], bus.BadFrames]:
     """Vectorized decode: feature -> (t_s epoch seconds, SI value); n/a raw -> NaN (counted).
 
-    Frames are matched to messages by (PGN, SA), priority ignored; unmatched frames count as
-    ``unknown_id``.
+    Frames are matched to messages by ``frame_keys`` (J1939 (PGN, SA) for 29-bit ids, priority
+    ignored; the full id for 11-bit ones); unmatched frames count as ``unknown_id``.
     """
     bad = bus.BadFrames()
-    keys = _pgn_sa(frames.can_id) if len(frames) else np.zeros(0, np.int64)
+    match_rules(db, specs)  # refuses messages whose frames cannot be told apart
+    keys = frame_keys(frames)
     order = np.argsort(keys, kind="stable")
     sorted_keys = keys[order]
     t_s = frames.timestamp_s
@@ -231,7 +279,7 @@ def decode_signals(
     for spec in specs:
         msg, sig = _resolve(db, spec)
         factor = si_factor(msg.name, sig.name, sig.unit, spec.feature)
-        key = int(_pgn_sa(msg.frame_id)[0])
+        key = message_key(msg)
         used.add(key)
         if key not in cache:
             lo, hi = np.searchsorted(sorted_keys, [key, key + 1])
@@ -262,17 +310,18 @@ def decode_signals(
 def decode_signals_reference(
     frames: bus.Frames, db: Database, specs: Sequence[SignalSpec]
 ) -> tuple[dict[str, tuple[np.ndarray, np.ndarray]], bus.BadFrames]:
-    """Per-frame cantools decode (``lookup_message`` by (PGN, SA)); tests and benchmark only."""
+    """Per-frame cantools decode (matched as ``decode_signals`` does); tests and benchmark only."""
     bad = bus.BadFrames()
     resolved = [(s, *_resolve(db, s)) for s in specs]
     by_msg: dict[str, list] = {}
     for spec, msg, sig in resolved:
         by_msg.setdefault(msg.name, []).append((spec, sig))
-    index = {int(_pgn_sa(m.frame_id)[0]): m for m in db.messages if m.name in by_msg}
+    index = {message_key(m): m for m in db.messages if m.name in by_msg}
+    keys = frame_keys(frames)
     rows: dict[str, tuple[list, list]] = {s.feature: ([], []) for s in specs}
     ts = frames.timestamp_s
     for i in range(len(frames)):
-        msg = index.get(int(_pgn_sa(int(frames.can_id[i]))[0]))
+        msg = index.get(int(keys[i]))
         if msg is None:
             bad.add("unknown_id")
             continue
@@ -294,55 +343,92 @@ def decode_signals_reference(
 # --------------------------------------------------------------------------- resampling
 
 
+MAX_LOG_SPAN_S = 24 * 3600.0  # a longer log is a broken clock, not a weighing session
+GRID_METHODS = ("linear", "zoh")
+
+
+def check_grid_settings(rate_hz: float, max_gap_s: float, method: str) -> None:
+    """``decode.rate_hz``, ``max_gap_s`` and ``method`` as usable values, else a clear error."""
+    if method not in GRID_METHODS:
+        raise ValueError(f"decode.method must be one of {list(GRID_METHODS)}, not {method!r}")
+    for name, value in (("rate_hz", rate_hz), ("max_gap_s", max_gap_s)):
+        if not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
+            raise ValueError(f"decode.{name} must be a positive finite number, not {value!r}")
+
+
 def resample(
     signals: Mapping[str, tuple[np.ndarray, np.ndarray]],
     rate_hz: float = 40.0,
     max_gap_s: float = 0.25,
     method: str = "linear",
+    breaks_s: Sequence[float] = (),
 ) -> tuple[pd.DataFrame, bus.BadFrames]:
-    """All features on one grid ``t_s = k / rate_hz`` from the latest first sample (overlap).
+    """All features on one grid ``t_s = k / rate_hz`` spanning the log (first to last sample).
 
     ``linear`` (default: no half-sample lag or staircase, the better estimate of smooth 100 Hz
     signals at 40 Hz) or ``zoh`` (causal: latest sample at or before the instant). Instants
-    between samples more than ``max_gap_s`` apart get NaN, never interpolated; ``gap_<f>`` is
-    True wherever ``<f>`` is NaN (gap or n/a). ``attrs["t0_epoch_s"]`` = epoch of ``t_s = 0``.
+    between samples more than ``max_gap_s`` apart get NaN, never interpolated (``gap``); so do
+    the instants before a feature's first or after its last sample when that edge is longer
+    than ``max_gap_s`` (``edge_gap``: a sensor that starts late or stops early), and every
+    instant within ``max_gap_s`` of a break in the time base (``breaks_s``, epoch seconds: a
+    clock jump). Shorter edges hold the nearest sample, as a short gap is interpolated.
+    ``gap_<f>`` is True wherever ``<f>`` is NaN; ``attrs["t0_epoch_s"]`` = epoch of ``t_s = 0``.
     """
-    if method not in ("linear", "zoh"):
-        raise ValueError(f"method must be 'linear' or 'zoh', not {method!r}")
-    if rate_hz <= 0 or max_gap_s <= 0:
-        raise ValueError("rate_hz and max_gap_s must be positive")
+    check_grid_settings(rate_hz, max_gap_s, method)
     bad = bus.BadFrames()
     empty = [f for f, (t, _) in signals.items() if len(t) == 0]
     if not signals or empty:
         raise ValueError(f"no samples for feature(s) {empty}: is the mapping right for this log?")
-    t0 = max(float(t[0]) for t, _ in signals.values())
-    t1 = min(float(t[-1]) for t, _ in signals.values())
-    n = max(0, math.floor((t1 - t0) * rate_hz + 1e-6) + 1) if t1 >= t0 else 0
+    t0 = min(float(t[0]) for t, _ in signals.values())
+    t1 = max(float(t[-1]) for t, _ in signals.values())
+    if t1 - t0 > MAX_LOG_SPAN_S:
+        raise ValueError(
+            f"the log spans {t1 - t0:.3g} s (from epoch {t0:.6f} to {t1:.6f}), more than "
+            f"{MAX_LOG_SPAN_S:g} s: a broken logger clock? (decode.MAX_LOG_SPAN_S)"
+        )
+    n = math.floor((t1 - t0) * rate_hz + 1e-6) + 1
     grid = np.arange(n) / rate_hz
+    broken = np.zeros(n, dtype=bool)
+    for t_break in breaks_s:
+        broken |= np.abs(grid - (float(t_break) - t0)) <= max_gap_s
     table: dict[str, np.ndarray] = {"t_s": grid}
     masks = {}
     for feature, (t_abs, v) in signals.items():
-        t = np.asarray(t_abs, float) - t0
-        v = np.asarray(v, float)
-        dt = np.diff(t)
-        bad.add("gap", int((dt > max_gap_s).sum()))
-        i = np.clip(np.searchsorted(t, grid, side="right") - 1, 0, t.size - 1)
-        j = np.minimum(i + 1, t.size - 1)
-        span = t[j] - t[i]
-        in_gap = span > max_gap_s
-        if method == "zoh":
-            value = v[i]
-        else:
-            w = np.divide(grid - t[i], span, out=np.zeros_like(grid), where=span > 0)
-            w = np.clip(w, 0.0, 1.0)
-            value = np.where(w == 0.0, v[i], v[i] + (v[j] - v[i]) * w)
-        value = np.where(in_gap, np.nan, value)
+        value, gaps, edges = _on_grid(
+            np.asarray(t_abs, float) - t0, np.asarray(v, float), grid, max_gap_s, method
+        )
+        bad.add("gap", gaps)
+        bad.add("edge_gap", edges)
+        value[broken] = np.nan
         table[feature] = value
         masks[f"gap_{feature}"] = np.isnan(value)
     frame = pd.DataFrame({**table, **masks})
     frame["gap_any"] = np.logical_or.reduce(list(masks.values())) if masks else np.zeros(n, bool)
     frame.attrs["t0_epoch_s"] = t0
     return frame, bad
+
+
+def _on_grid(
+    t: np.ndarray, v: np.ndarray, grid: np.ndarray, max_gap_s: float, method: str
+) -> tuple[np.ndarray, int, int]:
+    """One feature's samples at the grid instants; (values, gaps, long edges) counted."""
+    gaps = int((np.diff(t) > max_gap_s).sum())
+    i = np.clip(np.searchsorted(t, grid, side="right") - 1, 0, t.size - 1)
+    j = np.minimum(i + 1, t.size - 1)
+    span = t[j] - t[i]
+    if method == "zoh":
+        value = v[i]
+    else:
+        w = np.divide(grid - t[i], span, out=np.zeros_like(grid), where=span > 0)
+        w = np.clip(w, 0.0, 1.0)
+        value = np.where(w == 0.0, v[i], v[i] + (v[j] - v[i]) * w)
+    value = np.where(span > max_gap_s, np.nan, value)
+    edges = 0
+    for outside, length in ((grid < t[0], t[0] - grid[0]), (grid > t[-1], grid[-1] - t[-1])):
+        if length > max_gap_s:
+            value = np.where(outside, np.nan, value)
+            edges += 1
+    return value, gaps, edges
 
 
 def bus_off_periods(frames: bus.Frames, max_gap_s: float) -> int:
@@ -360,10 +446,10 @@ def decode_log(
     method: str = "linear",
 ) -> tuple[pd.DataFrame, bus.BadFrames]:
     """One log -> the resampled SI table and all its bad-frame counts."""
-    frames, bad_read = bus.read_frames(path)
+    frames, bad_read = bus.read_frames(path, max_jump_s=max_gap_s)
     signals, bad_decode = decode_signals(frames, db, specs)
     try:
-        table, bad_resample = resample(signals, rate_hz, max_gap_s, method)
+        table, bad_resample = resample(signals, rate_hz, max_gap_s, method, bad_read.breaks_s)
     except ValueError as exc:
         raise ValueError(f"{path}: {exc}") from exc
     bad = bad_read.merged(bad_decode).merged(bad_resample)
@@ -419,16 +505,14 @@ def check_manifest(manifest: pd.DataFrame, logs_dir: Path) -> None:
         raise ValueError("manifest and logs disagree:\n  " + "\n  ".join(problems))
 
 
-MANIFEST_REQUIRED = (
-    "log_id",
-    "machine",
-    "file",
-    "weighbridge_payload_kg",
-    "scenario",
-    "tags",
-    "calibration",
-)
-MACHINES_REQUIRED = ("machine", "full_scale_load_kg", "linkage")
+def load_dbc(path: Path) -> Database:
+    """The DBC file, or an error naming it (cantools' own errors do not say which file)."""
+    import cantools
+
+    try:
+        return cantools.database.load_file(str(path))
+    except (OSError, ValueError, cantools.database.UnsupportedDatabaseFormatError) as exc:
+        raise ValueError(f"{path}: cannot read the DBC ({exc})") from exc
 
 
 def decode_dataset(
@@ -448,20 +532,12 @@ def decode_dataset(
     Reads only ``raw_dir`` (DBC, manifest, machine table, logs); the manifest's simulator-only
     columns (e.g. ``true_payload_kg``) are never carried over. All failing logs in one error.
     """
-    import cantools
-
     raw_dir, out_dir = Path(raw_dir), Path(out_dir)
-    db = cantools.database.load_file(str(raw_dir / dbc_name))
-    manifest = pd.read_csv(raw_dir / manifest_name, dtype={"log_id": str, "tags": str})
-    machines = pd.read_csv(raw_dir / machines_name)
-    for table, required, name in (
-        (manifest, MANIFEST_REQUIRED, manifest_name),
-        (machines, MACHINES_REQUIRED, machines_name),
-    ):
-        missing = [c for c in required if c not in table.columns]
-        if missing:
-            raise ValueError(f"{raw_dir / name}: missing column(s) {missing}")
-    unknown = sorted(set(manifest["machine"].astype(str)) - set(machines["machine"].astype(str)))
+    check_grid_settings(rate_hz, max_gap_s, method)  # before anything is deleted
+    db = load_dbc(raw_dir / dbc_name)
+    manifest = tables.read_manifest(raw_dir / manifest_name)
+    machines = tables.read_machines(raw_dir / machines_name)
+    unknown = sorted(set(manifest["machine"]) - set(machines["machine"]))
     if unknown:
         raise ValueError(f"machine(s) {unknown} of the manifest are not in {machines_name}")
     check_manifest(manifest, raw_dir / "logs")
@@ -471,26 +547,26 @@ def decode_dataset(
     if out_dir.exists():  # a rerun must not leave tables of logs that are gone
         shutil.rmtree(out_dir)
     out_dir.mkdir(parents=True)
-    mach = machines.set_index(machines["machine"].astype(str))
+    mach = machines.set_index("machine")
     rows, bad_rows, failures = [], [], []
     paths = _manifest_paths(manifest, raw_dir / "logs")
     for k, (row, path) in enumerate(zip(manifest.to_dict("records"), paths, strict=True)):
         try:
             table, bad = decode_log(path, db, specs, rate_hz, max_gap_s, method)
-        except ValueError as exc:  # bus.LogParseError included
-            failures.append(f"{row['log_id']}: {exc}")
+        except (ValueError, OSError, OverflowError, MemoryError) as exc:  # LogParseError too
+            failures.append(f"{row['log_id']} ({path}): {type(exc).__name__}: {exc}")
             continue
-        out_path = out_dir / f"{row['log_id']}.parquet"
+        out_path = tables.output_path(out_dir, row["log_id"], ".parquet")
         table.to_parquet(out_path, index=False)
         m = mach.loc[str(row["machine"])]
         rows.append(
             {
                 "log_id": row["log_id"],
                 "machine": row["machine"],
-                "weighbridge_payload_kg": float(row["weighbridge_payload_kg"]),
+                "weighbridge_payload_kg": row["weighbridge_payload_kg"],
                 "scenario": row["scenario"],
-                "tags": "" if pd.isna(row["tags"]) else str(row["tags"]),
-                "calibration": bool(row["calibration"]),
+                "tags": row["tags"],
+                "calibration": row["calibration"],
                 "full_scale_load_kg": float(m["full_scale_load_kg"]),
                 "linkage": m["linkage"],
                 "n_samples": len(table),
@@ -499,7 +575,14 @@ def decode_dataset(
                 "path": out_path.name,
             }
         )
-        bad_rows.append({"log_id": row["log_id"], **bad.as_dict(), "frames": bad.frames})
+        bad_rows.append(
+            {
+                "log_id": row["log_id"],
+                **bad.as_dict(),
+                "frames": bad.frames,
+                "frames_unaccounted": bad.unaccounted(),
+            }
+        )
         if progress and (k + 1) % 20 == 0:
             progress(f"  {k + 1}/{len(paths)} logs decoded")
     if failures:
@@ -507,7 +590,13 @@ def decode_dataset(
             f"{len(failures)} log(s) could not be decoded:\n  " + "\n  ".join(failures)
         )
     index = pd.DataFrame(rows)
-    bad_table = pd.DataFrame(bad_rows, columns=["log_id", *bus.BAD_KINDS, "frames"])
+    bad_table = pd.DataFrame(bad_rows, columns=["log_id", *BAD_FRAMES_COLUMNS])
+    lost = bad_table[bad_table["frames_unaccounted"] != 0]
+    if not lost.empty:  # a reader dropped frames without counting them: a bug, never data
+        raise ValueError(
+            "frames neither kept nor counted (frames_unaccounted): "
+            + ", ".join(f"{r.log_id}: {r.frames_unaccounted}" for r in lost.itertuples())
+        )
     index.to_csv(out_dir / INDEX_NAME, index=False)
     bad_table.to_csv(out_dir / BAD_FRAMES_NAME, index=False)
     if progress:
