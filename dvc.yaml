@@ -51,6 +51,7 @@ stages:
       - src/lib/bus.py
       - src/lib/decode.py
       - src/lib/figures.py
+      - src/lib/manifest.py
       - src/lib/paths.py
       - src/lib/stage.py
       - ${decode.raw_dir}
@@ -80,6 +81,7 @@ stages:
       - src/lib/datasets.py
       - src/lib/decode.py
       - src/lib/figures.py
+      - src/lib/manifest.py
       - src/lib/paths.py
       - src/lib/stage.py
       - src/lib/thesis.py
@@ -112,6 +114,7 @@ stages:
       - src/lib/decode.py
       - src/lib/figures.py
       - src/lib/importance.py
+      - src/lib/manifest.py
       - src/lib/models.py
       - src/lib/paths.py
       - src/lib/stage.py
@@ -147,6 +150,7 @@ stages:
       - src/lib/datasets.py
       - src/lib/decode.py
       - src/lib/figures.py
+      - src/lib/manifest.py
       - src/lib/mechanics.py
       - src/lib/metrics.py
       - src/lib/paths.py
@@ -184,6 +188,7 @@ stages:
       - src/lib/datasets.py
       - src/lib/decode.py
       - src/lib/figures.py
+      - src/lib/manifest.py
       - src/lib/mechanics.py
       - src/lib/metrics.py
       - src/lib/models.py
@@ -228,6 +233,7 @@ stages:
       - src/lib/datasets.py
       - src/lib/decode.py
       - src/lib/figures.py
+      - src/lib/manifest.py
       - src/lib/mechanics.py
       - src/lib/metrics.py
       - src/lib/models.py
@@ -281,6 +287,7 @@ stages:
       - src/lib/datasets.py
       - src/lib/decode.py
       - src/lib/figures.py
+      - src/lib/manifest.py
       - src/lib/mechanics.py
       - src/lib/metrics.py
       - src/lib/models.py

@@ -153,6 +153,17 @@ def test_unsafe_log_ids_are_refused_with_row_and_column(tmp_path: Path, log_id: 
     assert not (tmp_path / "escape.parquet").exists()
 
 
+@covers("table:markup")
+@pytest.mark.parametrize("column", ["machine", "scenario", "tags"])
+def test_markup_in_names_is_refused_before_any_report_prints_it(
+    tmp_path: Path, column: str
+) -> None:
+    raw = make_raw_dir(tmp_path)
+    _edit_csv(raw / "manifest.csv", column, 0, "<img src=x onerror=alert(1)>")
+    with pytest.raises(mf.TableError, match=rf"row 2, column {column}: .* may only use"):
+        mf.read_manifest(raw / "manifest.csv")
+
+
 def test_output_paths_stay_inside_their_folder(tmp_path: Path) -> None:
     assert (
         mf.output_path(tmp_path, "L60H_000", ".parquet")

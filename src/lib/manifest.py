@@ -33,6 +33,8 @@ MACHINES_REQUIRED = ("machine", "full_scale_load_kg", "linkage")
 LINKAGES = ("TP", "Z-bar")  # torque-parallel or Z-bar lift linkage (thesis 2.5)
 LOG_ID_CHARS = "letters, digits, '.', '_' and '-' (first a letter or digit; at most 128)"
 _LOG_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$")
+NAME_CHARS = "letters, digits, spaces and . _ - + ( ) ; / : (at most 200)"
+_NAME = re.compile(r"^[A-Za-z0-9 ._+();/:-]{1,200}$")  # no markup: < > & quotes never pass
 _TRUE = ("true", "1")
 _FALSE = ("false", "0")
 MAX_ERRORS_SHOWN = 20
@@ -91,6 +93,7 @@ def check_log_id(value: Any, place: str) -> str:
 
 
 def _text(value: Any, place: str, *, allow_empty: bool = False) -> str:
+    """A name (machine, scenario, tags): ``NAME_CHARS`` only, since reports print it as is."""
     if value is None or (isinstance(value, float) and math.isnan(value)):
         if allow_empty:
             return ""
@@ -98,6 +101,8 @@ def _text(value: Any, place: str, *, allow_empty: bool = False) -> str:
     text = str(value).strip()
     if not text and not allow_empty:
         raise ValueError(f"{place}: empty cell")
+    if text and not _NAME.match(text):
+        raise ValueError(f"{place}: {text!r} may only use {NAME_CHARS}")
     return text
 
 
@@ -154,7 +159,7 @@ def read_manifest(path: Path | str) -> pd.DataFrame:
         {
             "log_id": check_log_id,
             "machine": _text,
-            "file": lambda v, p: _text(v, p, allow_empty=True),
+            "file": _file,
             "weighbridge_payload_kg": lambda v, p: parse_number(v, p, minimum=0.0),
             "scenario": lambda v, p: _text(v, p, allow_empty=True),
             "tags": lambda v, p: _text(v, p, allow_empty=True),
@@ -184,6 +189,13 @@ def read_machines(path: Path | str) -> pd.DataFrame:
         if column in parsed.columns:
             parsed[column] = parsed[column].astype(float)
     return parsed
+
+
+def _file(value: Any, place: str) -> str:
+    """A log path relative to the raw folder (may be empty: then ``logs/<log_id>.*``)."""
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return ""
+    return str(value).strip()
 
 
 def _linkage(value: Any, place: str) -> str:
