@@ -12,15 +12,16 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULT = ROOT / "benchmarks" / "results" / "stages.json"
-# minutes on 2 cores; autocorrelation and feature importance share one budget
+# minutes on 2 cores (DEVELOPERS.md; the report stage has none there: 1 min here);
+# autocorrelation and feature importance share one budget
 BUDGET_MIN = {
     "simulate": 2.0,
     "decode": 1.0,
-    "autocorrelation+feature_importance": 3.0,
+    "autocorrelation+feature_importance": 2.0,
     "mechanical": 2.0,
-    "specific": 6.0,
-    "transfer": 10.0,
-    "classifiers": 4.0,
+    "specific": 5.0,
+    "transfer": 6.0,
+    "classifiers": 3.0,
     "report": 1.0,
 }
 TOTAL_BUDGET_MIN = 30.0
