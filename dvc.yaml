@@ -117,6 +117,7 @@ stages:
       - src/lib/manifest.py
       - src/lib/models.py
       - src/lib/paths.py
+      - src/lib/splits.py
       - src/lib/stage.py
       - src/lib/thesis.py
       - src/lib/training.py
@@ -127,6 +128,7 @@ stages:
       - threads
       - features
       - windows
+      - split
       - feature_importance
     outs:
       - reports/executed/03_feature_importance.ipynb:
@@ -154,6 +156,7 @@ stages:
       - src/lib/mechanics.py
       - src/lib/metrics.py
       - src/lib/paths.py
+      - src/lib/splits.py
       - src/lib/stage.py
       - src/lib/thesis.py
       - src/lib/verdicts.py
@@ -162,6 +165,7 @@ stages:
       - seed
       - features
       - windows
+      - split
       - decode.rate_hz
       - mechanical
     outs:
@@ -184,9 +188,11 @@ stages:
       - notebooks/05_specific.ipynb
       - src/lib/__init__.py
       - src/lib/artifacts.py
+      - src/lib/baselines.py
       - src/lib/bus.py
       - src/lib/datasets.py
       - src/lib/decode.py
+      - src/lib/evaluation.py
       - src/lib/figures.py
       - src/lib/manifest.py
       - src/lib/mechanics.py
@@ -196,10 +202,13 @@ stages:
       - src/lib/protocols/__init__.py
       - src/lib/protocols/specific.py
       - src/lib/search.py
+      - src/lib/splits.py
       - src/lib/stage.py
+      - src/lib/targets.py
       - src/lib/thesis.py
       - src/lib/training.py
       - src/lib/verdicts.py
+      - src/lib/window_policy.py
       - data/decoded
       - ${mechanical.estimates_dir}
     params:
@@ -207,6 +216,7 @@ stages:
       - threads
       - features
       - windows
+      - split
       - mechanical.estimates_dir
       - specific
     outs:
@@ -229,9 +239,11 @@ stages:
       - notebooks/06_transfer.ipynb
       - src/lib/__init__.py
       - src/lib/artifacts.py
+      - src/lib/baselines.py
       - src/lib/bus.py
       - src/lib/datasets.py
       - src/lib/decode.py
+      - src/lib/evaluation.py
       - src/lib/figures.py
       - src/lib/manifest.py
       - src/lib/mechanics.py
@@ -240,10 +252,13 @@ stages:
       - src/lib/paths.py
       - src/lib/protocols/__init__.py
       - src/lib/protocols/transfer.py
+      - src/lib/splits.py
       - src/lib/stage.py
+      - src/lib/targets.py
       - src/lib/thesis.py
       - src/lib/training.py
       - src/lib/verdicts.py
+      - src/lib/window_policy.py
       - data/decoded
       - ${mechanical.estimates_dir}
       - ${specific.model_dir}/config.json
@@ -252,6 +267,7 @@ stages:
       - threads
       - features
       - windows
+      - split
       - mechanical.estimates_dir
       - specific.machine
       - specific.model_dir
@@ -283,9 +299,11 @@ stages:
       - notebooks/07_classifiers.ipynb
       - src/lib/__init__.py
       - src/lib/artifacts.py
+      - src/lib/baselines.py
       - src/lib/bus.py
       - src/lib/datasets.py
       - src/lib/decode.py
+      - src/lib/evaluation.py
       - src/lib/figures.py
       - src/lib/manifest.py
       - src/lib/mechanics.py
@@ -295,10 +313,13 @@ stages:
       - src/lib/protocols/__init__.py
       - src/lib/protocols/classifiers.py
       - src/lib/reliability.py
+      - src/lib/splits.py
       - src/lib/stage.py
+      - src/lib/targets.py
       - src/lib/thesis.py
       - src/lib/training.py
       - src/lib/verdicts.py
+      - src/lib/window_policy.py
       - data/decoded
       - ${mechanical.estimates_dir}
       - ${transfer.transfer_dir}
@@ -307,6 +328,7 @@ stages:
       - threads
       - features
       - windows
+      - split
       - mechanical.estimates_dir
       - specific.machine
       - transfer.transfer_dir
@@ -330,6 +352,7 @@ stages:
     deps:
       - notebooks/08_report.ipynb
       - src/lib/__init__.py
+      - src/lib/draws.py
       - src/lib/paths.py
       - src/lib/report.py
       - src/lib/stage.py
@@ -350,6 +373,7 @@ stages:
       - reports/figures/specific
       - reports/figures/transfer
       - reports/figures/classifiers
+      - reports/draws # other fleet draws' metrics (python -m lib.draws run --seed N)
     params:
       - profile
       - seed

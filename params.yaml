@@ -8,6 +8,11 @@ windows: # the 20-step windows every model stage uses (thesis 3.5.2)
   length: 20
   stride: 4 # thesis profile: 1
 
+split: # each machine's logs: train / validation / two test views (lib.splits)
+  test_fraction: 0.2 # test view (i), the thesis's random split by log (3.5.2): its loadings repeat in training
+  val_fraction: 0.15 # stratified by scenario and payload: every scenario is validated
+  held_out_fraction: 0.15 # of the loadings: test view (ii), payload levels never trained or validated on
+
 # Sensor features the model stages use, set by hand from 03_feature_importance's
 # recommendation (no stage writes this file): it drops pitch velocity and negative pressure
 # (below 1 % of the baseline MAE and stable across seeds). Thesis: dropped linear and pitch
@@ -25,11 +30,11 @@ features:
 
 simulate:
   machines: [L60H, L90H, L120H, L150H, L180H, L220H, L260H, L350H]
-  hours_per_machine: 0.3 # per machine, calibration sessions included
-  hours_overrides: {L120H: 0.9} # the thesis's L120H had the most data (3.2)
+  hours_per_machine: 1.5 # per machine, calibration sessions included (>= 20 loadings x 2 sessions)
+  hours_overrides: {L120H: 3.0} # the thesis's L120H had the most data (3.2)
   session_s: [60.0, 180.0] # session length range
-  n_payloads: 6 # distinct payload levels per machine, 0 kg included
-  n_payloads_overrides: {L120H: 13} # fine-tuning curves need 1..12+ L120H payloads (4.3)
+  n_payloads: 21 # distinct payload levels (loadings) per machine, 0 kg included
+  n_payloads_overrides: {L120H: 42} # >= 40 L120H loadings: curves (4.3), held-out loadings
   include_fig34: true # the thesis's Figure 3.4 session (L60H, 3 636 kg, 3 lifts at idle)
   scenario_weights: null # null: lib.sim.planning.DEFAULT_SCENARIO_WEIGHTS
   step_hz: 500.0 # integration step of the truth model (thesis profile: 1000)
@@ -73,7 +78,8 @@ feature_importance:
   train_seeds: [0, 1, 2] # one network per seed
   shuffle_seeds: [0, 1] # permutation seeds per network
   shuffle_repeats: 3
-  max_train_windows: 40000 # per epoch (a fresh random subset each epoch)
+  max_shuffle_windows: 6000 # test windows the shuffling runs on (a seeded random subset)
+  max_train_windows: 16000 # per epoch (a fresh random subset each epoch)
 
 mechanical: # thesis 3.1 torque-balance model, calibrated per machine from its own two lifts
   machine: L120H # Table 4.1 is reported for this machine; every machine gets the feature
@@ -97,32 +103,35 @@ specific: # thesis 3.2: deep model for one machine, architecture search + final 
   width: 0.1 # width multiplier of every layer (thesis profile: 1.0, the thesis's widths)
   noise_std: 0.1 # jitter, scaled units (fraction of each feature's IQR)
   label_noise_fraction: 0.005 # jitter of the payload label, of full scale
-  n_trials: 12 # optuna trials (random sampler + Hyperband pruner)
+  n_trials: 6 # optuna trials (random sampler + Hyperband pruner)
   search_epochs: 6 # Hyperband's maximum resource (epochs) per trial
   search_min_epochs: 1
-  search_max_train_windows: 8000 # per search epoch
-  epochs: 20 # final training, early stopping on validation
-  patience: 4
+  search_max_train_windows: 6000 # per search epoch
+  epochs: 8 # final training, early stopping on validation
+  patience: 3
   batch_size: 256
   learning_rate: 0.001 # used only if the search returns none
-  max_train_windows: 30000 # per epoch (a fresh random subset each epoch)
+  max_train_windows: 16000 # per epoch (a fresh random subset each epoch)
   final_seeds: [0, 1]
+  learning_targets: [absolute, residual] # lib.targets; the one of lowest validation MAE is kept
+  scaling_fractions: [0.25, 0.5, 1.0] # shares of the training logs of the data-scaling study
 
 transfer: # thesis 3.3: general model on the other machines, fine-tuned to the L120H
   transfer_dir: data/transfer # general.pt, finetuned.pt (the estimator the classifiers judge)
   general_variants: [original, wide] # thesis 3.3.1; chosen by validation MAE
-  general_epochs: 12
+  general_epochs: 8
   general_patience: 3
-  general_max_train_windows: 30000
-  finetune_variants: [all, five, four] # trainable layers (thesis 3.3.2)
-  payload_counts: [1, 2, 4, 8] # distinct known payloads; all training payloads are always added
-  sequence_fractions: [0.1, 0.3, 1.0] # Figure 4.5b, of the windows at the best payload count
+  general_max_train_windows: 12000
+  finetune_variants: [all, four] # trainable layers (thesis 3.3.2; thesis profile adds five)
+  payload_counts: [1, 4, 8] # distinct known payloads; all training payloads are always added
+  sequence_fractions: [0.1, 1.0] # Figure 4.5b, of the windows at the best payload count
   finetune_epochs: 8 # fine-tuning and from-scratch runs of the curves
   finetune_patience: 3
   finetune_lr: 0.0005
-  finetune_max_train_windows: 6000 # per epoch
+  finetune_max_train_windows: 3000 # per epoch
   curve_seeds: [0, 1] # every curve point: mean and band over these
   batch_size: 256
+  scaling_fractions: [0.25, 0.5, 1.0] # shares of the L120H training logs, fine-tuned model
 
 classifiers: # thesis 3.4: reliability of the fine-tuned estimator's input windows
   tl_machine: L150H # the TL-CNN's second machine (its general classifier sees two machines)

@@ -10,19 +10,21 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from lib.stage import STAGE_BUDGET_MIN
+
 ROOT = Path(__file__).resolve().parents[1]
 RESULT = ROOT / "benchmarks" / "results" / "stages.json"
 # minutes on 2 cores (DEVELOPERS.md; the report stage has none there: 1 min here);
 # autocorrelation and feature importance share one budget
+_SHARED = ("autocorrelation", "feature_importance")
 BUDGET_MIN = {
-    "simulate": 2.0,
-    "decode": 1.0,
-    "autocorrelation+feature_importance": 2.0,
-    "mechanical": 2.0,
-    "specific": 5.0,
-    "transfer": 6.0,
-    "classifiers": 3.0,
-    "report": 1.0,
+    **{
+        k: v
+        for k, v in STAGE_BUDGET_MIN.items()
+        if k not in ("autocorrelation", "feature_importance")
+    },
+    "autocorrelation+feature_importance": STAGE_BUDGET_MIN["autocorrelation"]
+    + STAGE_BUDGET_MIN["feature_importance"],
 }
 TOTAL_BUDGET_MIN = 30.0
 

@@ -24,6 +24,7 @@ specific:
   patience: 1
   max_train_windows: 2000
   final_seeds: [0]
+  scaling_fractions: [0.5, 1.0]
 transfer:
   general_epochs: 2
   general_patience: 1
@@ -34,6 +35,7 @@ transfer:
   finetune_patience: 1
   finetune_max_train_windows: 1000
   curve_seeds: [0]
+  scaling_fractions: [0.5, 1.0]
 classifiers:
   label_folds: 2
   label_epochs: 1

@@ -3,11 +3,11 @@
 windows:
   stride: 1
 simulate:
-  hours_per_machine: 2.0
-  hours_overrides: {L120H: 3.0}
+  hours_per_machine: 5.0 # >= 2 sessions (180-600 s) per loading: 22 loadings
+  hours_overrides: {L120H: 10.0} # 46 loadings
   session_s: [180.0, 600.0]
-  n_payloads: 14
-  n_payloads_overrides: {L120H: 16}
+  n_payloads: 22
+  n_payloads_overrides: {L120H: 46}
   workers: 8
   step_hz: 1000.0
 mechanical:
@@ -21,7 +21,9 @@ specific:
   patience: 8
   max_train_windows: null
   final_seeds: [0, 1, 2]
+  scaling_fractions: [0.125, 0.25, 0.5, 1.0]
 transfer:
+  finetune_variants: [all, five, four]
   general_epochs: 60
   general_patience: 8
   general_max_train_windows: null

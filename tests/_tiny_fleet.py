@@ -61,6 +61,7 @@ def write_fleet(out_dir: Path, machines: tuple[str, ...] = ("M1", "M2"), seed: i
                         "tags": "",
                         "calibration": False,
                         "full_scale_load_kg": FULL_SCALE_KG[machine],
+                        "duration_s": SAMPLES_PER_LOG / 40.0,
                         "path": f"{log_id}.parquet",
                     }
                 )
@@ -70,12 +71,18 @@ def write_fleet(out_dir: Path, machines: tuple[str, ...] = ("M1", "M2"), seed: i
 
 
 def write_mechanical(decoded_dir: Path, out_dir: Path, noise_kg: float = 50.0) -> Path:
-    """Stage-04-like estimates (payload + Gaussian noise) for every log of the fleet."""
+    """Stage-04-like estimates (payload + Gaussian noise) for every log of the fleet; weighable
+    but for the first 30 samples (before the first weighing) and the last quarter of every
+    100-sample block (the boom resting on its end stop)."""
     index = datasets.load_index(decoded_dir)
     rng = np.random.default_rng(1)
     for row in index.itertuples():
         estimate = row.weighbridge_payload_kg + noise_kg * rng.normal(size=SAMPLES_PER_LOG)
-        table = pd.DataFrame({mechanics.FEATURE_NAME: estimate})
+        rows = np.arange(SAMPLES_PER_LOG)
+        weighable = (rows >= 30) & (rows % 100 < 75)
+        table = pd.DataFrame(
+            {mechanics.FEATURE_NAME: estimate, mechanics.WEIGHABLE_COLUMN: weighable}
+        )
         mechanics.write_estimates(out_dir, row.log_id, table)
     return out_dir
 

@@ -45,6 +45,7 @@ def test_round_trip_of_a_fine_tuned_bundle(tmp_path: Path) -> None:
         finetune_variant="five",
         n_unique_payloads=8,
         train_log_ids=["L120H_0003", "L120H_0007"],
+        target="residual",
     )
     path = artifacts.save_bundle(tmp_path / "sub" / "finetuned.pt", bundle)
     loaded = artifacts.load_bundle(path)
@@ -61,6 +62,7 @@ def test_round_trip_of_a_fine_tuned_bundle(tmp_path: Path) -> None:
     assert (loaded.lr, loaded.seed, loaded.n_unique_payloads) == (5e-4, 1, 8)
     assert (loaded.general_variant, loaded.finetune_variant) == ("wide", "five")
     assert loaded.train_log_ids == ["L120H_0003", "L120H_0007"]
+    assert loaded.target == "residual"
     data = FakeSequences(3, 30, LENGTH, seed=0)
     np.testing.assert_array_equal(
         training.predict_kg(loaded.model, data), training.predict_kg(model, data)
@@ -77,6 +79,7 @@ def test_round_trip_of_a_plain_bundle_keeps_unset_fields_unset(tmp_path: Path) -
     assert loaded.fine_tune_hidden is None and loaded.model.fine_tune_hidden is None
     assert loaded.lr is None and loaded.finetune_variant is None and loaded.train_log_ids is None
     assert loaded.feature_names == NAMES and loaded.length == LENGTH
+    assert loaded.target == "absolute"
 
 
 def test_a_bundle_must_match_its_model() -> None:
@@ -112,7 +115,11 @@ def test_loading_stays_weights_only(tmp_path: Path) -> None:
 
 
 def test_architecture_json_round_trip(tmp_path: Path) -> None:
-    choice = artifacts.Architecture(CONFIG, 1.25e-3)
+    choice = artifacts.Architecture(CONFIG, 1.25e-3, "residual")
     path = artifacts.save_architecture(tmp_path / "specific" / "config.json", choice)
-    assert json.loads(path.read_text()) == {"config": CONFIG.to_dict(), "lr": 1.25e-3}
+    expected = {"config": CONFIG.to_dict(), "lr": 1.25e-3, "target": "residual"}
+    assert json.loads(path.read_text()) == expected
     assert artifacts.load_architecture(path) == choice
+    del expected["target"]  # written before learning targets: the thesis's absolute payload
+    path.write_text(json.dumps(expected))
+    assert artifacts.load_architecture(path).target == "absolute"

@@ -1,4 +1,4 @@
-"""Window builder: windows respect log/gap/lowering boundaries, splits, scaler, jitter, memory."""
+"""Window builder: windows respect log/gap/lowering boundaries, scaler, jitter, memory."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from sklearn.preprocessing import RobustScaler
 
 from lib import datasets as ds
+from lib import splits
 from lib.decode import FEATURES
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -303,82 +304,6 @@ def test_extra_features_are_columns_and_nan_blocks_windows(tmp_path: Path) -> No
         ds.build_sequences(index, tmp_path, SEL, extra_features=bad)
 
 
-def split_index(levels_per_machine: dict[str, list[float]]) -> pd.DataFrame:
-    """An index of logs with the given payload labels per machine, plus 2 calibration logs each."""
-    rows = []
-    for machine, labels in levels_per_machine.items():
-        for k, label in enumerate([0.0, 5000.0, *labels]):
-            rows.append(
-                {
-                    "log_id": f"{machine}_{k:03d}",
-                    "machine": machine,
-                    "weighbridge_payload_kg": label,
-                    "calibration": k < 2,
-                    "full_scale_load_kg": 10000.0,
-                }
-            )
-    return pd.DataFrame(rows)
-
-
-def test_split_logs_partitions_and_stratifies() -> None:
-    """Disjoint, complete, calibration apart, ~20 % test per machine with every level in test."""
-    levels = {
-        "A": [100.0] * 4 + [200.0] * 3 + [300.0] * 3 + [400.0] * 3 + [500.0] * 2 + [600.0],
-        "B": [0.0, 0.0, 900.0, 900.0, 1800.0],
-        "C": [50.0],
-    }
-    index = split_index(levels)
-    split = ds.split_logs(index, test_fraction=0.25, val_fraction=0.1, seed=3)
-    sets = {k: set(v) for k, v in split.items()}
-    assert sum(len(v) for v in split.values()) == len(index)
-    assert set().union(*sets.values()) == set(index["log_id"])
-    assert all(not (sets[a] & sets[b]) for a in sets for b in sets if a < b)
-    assert sets["calibration"] == set(index.loc[index["calibration"], "log_id"])
-    table = index.set_index("log_id")
-    for machine, labels in levels.items():
-        n = len(labels)
-        test = [x for x in split["test"] if table.loc[x, "machine"] == machine]
-        val = [x for x in split["val"] if table.loc[x, "machine"] == machine]
-        train = [x for x in split["train"] if table.loc[x, "machine"] == machine]
-        assert len(test) == (ds._round_half_up(0.25 * n) if n > 1 else 0)
-        assert len(train) >= 1
-        repeated = {lab for lab in labels if labels.count(lab) >= 2}
-        test_levels = set(table.loc[test, "weighbridge_payload_kg"])
-        train_levels = set(table.loc[train, "weighbridge_payload_kg"])
-        if len(test) >= len(repeated):
-            assert repeated <= test_levels  # every repeated level is tested...
-            assert repeated <= train_levels  # ...and still trained on
-        assert len(val) == (max(1, ds._round_half_up(0.1 * n)) if n - len(test) >= 2 else 0)
-    assert split == ds.split_logs(index.sample(frac=1.0, random_state=1), 0.25, 0.1, seed=3)
-    others = [ds.split_logs(index, 0.25, 0.1, seed=s)["test"] for s in range(5)]
-    assert any(t != split["test"] for t in others)  # the seed really drives the draw
-
-
-@settings(max_examples=60, deadline=None)
-@given(
-    labels=st.lists(st.sampled_from([0.0, 1.0, 2.0, 3.0]), min_size=1, max_size=25),
-    test_fraction=st.floats(0.0, 0.6),
-    val_fraction=st.floats(0.0, 0.3),
-    seed=st.integers(0, 2**31),
-)
-def test_split_logs_properties(
-    labels: list[float], test_fraction: float, val_fraction: float, seed: int
-) -> None:
-    """Any index: a partition of the non-calibration logs, train non-empty, seed-deterministic."""
-    index = split_index({"A": labels, "B": labels[::2]})
-    split = ds.split_logs(index, test_fraction, val_fraction, seed=seed)
-    assert split == ds.split_logs(index, test_fraction, val_fraction, seed=seed)
-    regular = split["train"] + split["val"] + split["test"]
-    assert len(regular) == len(set(regular))
-    assert set(regular) == set(index.loc[~index["calibration"], "log_id"])
-    assert {x[0] for x in split["train"]} == {"A", "B"}
-    rep = {lab for lab in labels if labels.count(lab) >= 2}
-    test_a = [x for x in split["test"] if x.startswith("A")]
-    if len(test_a) >= len(rep):
-        got = set(index.set_index("log_id").loc[test_a, "weighbridge_payload_kg"])
-        assert rep <= got
-
-
 def covered_reference(data: ds.SequenceData) -> np.ndarray:
     """Samples inside at least one window, by a plain loop."""
     covered = np.zeros(len(data.features), dtype=bool)
@@ -397,7 +322,8 @@ def scaler_fixture(tmp_path: Path, val_test_factor: float) -> tuple[ds.WindowSca
         tables[f"L{k}"] = t
         meta[f"L{k}"] = {"weighbridge_payload_kg": float(k % 3)}
     index = write_decoded(tmp_path, tables, meta)
-    split = ds.split_logs(index, 0.2, 0.2, seed=0)
+    plain = splits.SplitPolicy(test_fraction=0.2, val_fraction=0.2, held_out_fraction=0.0)
+    split = splits.split_logs(index, plain, seed=0)
     for lid in split["val"] + split["test"]:
         tables[lid][list(FEATURES)] *= val_test_factor
     index = write_decoded(tmp_path, tables, meta)
@@ -510,7 +436,7 @@ def test_model_splits_scale_on_train_and_jitter_only_train_and_val(tmp_path: Pat
 def test_smoke_real_decoded_dir() -> None:
     """The real decode output builds: finite windows, lowering excluded, scaler on train logs."""
     index = ds.load_index(REAL_DECODED)
-    split = ds.split_logs(index, seed=0)
+    split = splits.split_logs(index, seed=0)
     assert set(split["calibration"]) == set(index.loc[index["calibration"], "log_id"])
     one = index[index["machine"] == index["machine"].iloc[0]].head(4)
     data = ds.build_sequences(one, REAL_DECODED, list(FEATURES), length=20)

@@ -56,7 +56,8 @@ def test_smoke_profile_reproduces_and_leaves_dvc_clean(tmp_path: Path) -> None:
         check=True,
     ).stdout.split(b"\0")
     for name in filter(None, (f.decode() for f in files)):
-        if name.startswith(("reports/", "data/")) and not name.endswith(".gitignore"):
+        output = name.startswith(("reports/", "data/")) and not name.endswith(".gitignore")
+        if output and not name.startswith("reports/draws/"):  # draws: the report's input
             continue  # outputs are regenerated; a stale copy must not satisfy the checks
         source = ROOT / name
         if source.is_file():

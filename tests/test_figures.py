@@ -285,3 +285,26 @@ def test_gating_bars_draw_nothing_kept_as_zero() -> None:
     heights = [p.get_height() for p in fig.axes[0].patches]
     assert heights == [100.0, 0.0, 20.0, 0.0]
     figures.plt.close(fig)
+
+
+def test_scaling_figure_draws_seeds_their_mean_per_share_and_baselines() -> None:
+    table = pd.DataFrame(
+        {
+            "fraction": [0.5, 0.5, 1.0, 1.0] * 2,
+            "hours": [0.4, 0.5, 1.0, 1.0] * 2,
+            "seed": [0, 1, 0, 1] * 2,
+            "view": ["random"] * 4 + ["held_out_loadings"] * 4,
+            "mae_kg": [300.0, 320.0, 250.0, 260.0, 400.0, 420.0, 350.0, 370.0],
+            "rer1_pct": [40.0, 42.0, 50.0, 52.0, 30.0, 32.0, 35.0, 37.0],
+        }
+    )
+    refs = {"trees": {"random": {"mae_kg": 280.0, "rer1_pct": 27.0}}}
+    fig = figures.scaling_figure(table, refs, "t")
+    mae_ax = fig.axes[0]
+    mean_lines = [ln for ln in mae_ax.lines if ln.get_linestyle() == "-"]
+    assert len(mean_lines) == 2  # one mean per view
+    x, y = mean_lines[0].get_data()
+    np.testing.assert_allclose(x, [0.45, 1.0])  # mean hours of the two seeds' subsets
+    np.testing.assert_allclose(y, [310.0, 255.0])
+    assert any(np.allclose(ln.get_ydata(), 280.0) for ln in mae_ax.lines)  # the baseline
+    figures.plt.close(fig)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -10,6 +11,7 @@ import torch
 from _fakes import FakeSequences
 from torch import nn
 
+from lib import models
 from lib.models import (
     THESIS_BEST,
     PayloadRegressor,
@@ -453,3 +455,23 @@ def test_fine_tune_copy_leaves_the_general_model_alone():
         assert torch.equal(va, vb), k  # same seed, same new head
     frozen = [n for n, p in a.named_parameters() if not p.requires_grad]
     assert frozen and all(p.requires_grad for p in general.parameters())
+
+
+def test_a_linear_output_can_go_negative_a_softplus_cannot() -> None:
+    torch.manual_seed(0)
+    config = models.RegressorConfig(width=0.02)
+    x = torch.randn(64, 20, 3)
+    soft = models.PayloadRegressor(config, 3, 20).eval()
+    linear = models.PayloadRegressor(replace(config, output="linear"), 3, 20).eval()
+    with torch.no_grad():
+        soft.output.bias.fill_(-5.0)  # a negative pre-activation
+    linear.load_state_dict(soft.state_dict())  # the same weights, another activation
+    with torch.no_grad():
+        raw = linear(x)
+        assert (soft(x) >= 0).all() and (raw < 0).any()
+        torch.testing.assert_close(soft(x), torch.nn.functional.softplus(raw))
+    assert models.RegressorConfig.from_dict(replace(config, output="linear").to_dict()) == replace(
+        config, output="linear"
+    )
+    with pytest.raises(ValueError, match="output must be one of"):
+        models.RegressorConfig(output="tanh")

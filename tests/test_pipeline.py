@@ -50,7 +50,8 @@ def test_reports_are_never_dependencies() -> None:
     metrics and figures (it is their summary), and no model stage reads any report output."""
     for name, spec in STAGES.items():
         for dep in spec.get("deps", []):
-            if name == "report" and dep.startswith(("reports/metrics/", "reports/figures/")):
+            report_inputs = ("reports/metrics/", "reports/figures/", "reports/draws")
+            if name == "report" and dep.startswith(report_inputs):
                 assert not dep.startswith("reports/metrics/report"), "the report reads itself"
                 continue
             assert not dep.startswith("reports/"), f"{name} depends on report output {dep}"
@@ -131,5 +132,6 @@ def test_notebook_is_thin_no_definitions_and_few_code_lines(path: Path) -> None:
         if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef | ast.Lambda)
     ]
     assert not defined, f"{path.name} defines {defined}: move them into src/lib"
-    n_lines = sum(len("".join(c["source"]).splitlines()) for c in cells)
+    logic = [c for c in cells if "parameters" not in c.get("metadata", {}).get("tags", [])]
+    n_lines = sum(len("".join(c["source"]).splitlines()) for c in logic)  # params: not logic
     assert n_lines <= MAX_NOTEBOOK_CODE_LINES, f"{path.name} has {n_lines} code lines"

@@ -8,7 +8,7 @@ import pytest
 import torch
 from _tiny_fleet import LENGTH, SENSORS, STRIDE, TINY, write_fleet
 
-from lib import artifacts, datasets, models, protocols, reliability, training
+from lib import artifacts, datasets, models, protocols, reliability, splits, training
 from lib.protocols import classifiers as clf
 
 torch.set_num_threads(1)
@@ -84,7 +84,8 @@ def test_label_recipe_fine_tunes_a_copy_of_the_general_model(fleet, labelled) ->
 def test_labels_come_from_models_that_never_saw_the_log(fleet, labelled) -> None:
     _, _, bundle, _ = fleet
     target, other, data = labelled
-    split = datasets.split_logs(protocols.machine_logs(fleet[0], "M1"), seed=SEED)
+    split = splits.split_logs(protocols.machine_logs(fleet[0], "M1"), seed=SEED)
+    split["test"] = sorted(split["test"] + split["held_out"])  # no estimator saw either
     for name in ("train", "val", "test"):
         assert set(
             target[name].data.logs.log_id[np.unique(target[name].data.window_log_pos())]

@@ -39,18 +39,53 @@ def test_machine_logs_names_a_missing_machine(fleet) -> None:
 
 def test_machine_windows_split_by_log_with_the_mechanical_feature(windows) -> None:
     split, ids = windows.split, set(windows.logs.log_id)
-    parts = [set(split[k]) for k in ("train", "val", "test")]
+    parts = [set(split[k]) for k in ("train", "val", "test", "held_out")]
     assert set.union(*parts) == ids and sum(map(len, parts)) == len(ids)  # each log once
+    assert split["held_out"]  # the default policy holds loadings out
     assert windows.data.feature_names == [*SENSORS, mechanics.FEATURE_NAME]
     assert windows.full_scale_kg == 10_000.0
-    assert (
-        windows.describe() == f"logs {len(split['train'])}/{len(split['val'])}/{len(split['test'])}"
-    )
+    counts = "/".join(str(len(split[k])) for k in ("train", "val", "test", "held_out"))
+    assert windows.describe().startswith(f"logs {counts} ")
     without = protocols.machine_windows(
         windows.decoded_dir, "M1", SENSORS, length=LENGTH, stride=STRIDE, seed=3
     )
     assert without.data.feature_names == SENSORS and without.extra is None
+    assert without.weighable is None
     assert without.split == split  # the split does not depend on the features
+    no_feature = protocols.machine_windows(
+        windows.decoded_dir,
+        "M1",
+        SENSORS,
+        length=LENGTH,
+        stride=STRIDE,
+        seed=3,
+        estimates_dir=windows_estimates(windows),
+        use_mechanical=False,
+    )
+    assert no_feature.data.feature_names == SENSORS and no_feature.weighable is not None
+
+
+def windows_estimates(windows: protocols.LogWindows):
+    return windows.decoded_dir.parent / "mechanical"
+
+
+def test_test_views_hold_the_test_and_held_out_logs_with_window_classes(windows) -> None:
+    views = windows.test_views()
+    assert list(views) == ["random", "held_out_loadings"]
+    for view, part in zip(views.values(), ("test", "held_out"), strict=True):
+        assert sorted(view.data.logs.log_id) == windows.split[part]
+        counts = view.classes.counts()
+        assert sum(counts.values()) == len(view.data)
+        assert view.composition()["windows"] == len(view.data)
+    held = set(views["held_out_loadings"].data.logs.weighbridge_payload_kg)
+    seen = windows.logs[windows.logs.log_id.isin(windows.split["train"] + windows.split["val"])]
+    assert not held & set(seen.weighbridge_payload_kg)  # loadings never trained on
+    table = windows.composition()
+    assert table.loc["test", "windows"] == len(views["random"].data)
+    with pytest.raises(ValueError, match="weighable"):
+        protocols.machine_windows(
+            windows.decoded_dir, "M1", SENSORS, length=LENGTH, stride=STRIDE, seed=3
+        ).test_views()
 
 
 def test_scaled_jitters_train_and_val_only_and_takes_other_training_logs(windows) -> None:

@@ -164,3 +164,70 @@ def test_jitter_table_in_physical_units(splits) -> None:
     np.testing.assert_allclose(table["noise std"], 0.1 * splits.scaler.scale_)
     assert table.loc["positive_pressure_pa", "unit"] == "Pa"
     assert isinstance(table, pd.DataFrame)
+
+
+@pytest.fixture(scope="module")
+def by_target(windows) -> specific.TargetRuns:
+    return specific.train_targets(windows, JITTER, TINY, SETTINGS, [0], ["absolute", "residual"])
+
+
+def test_train_targets_scores_the_payload_and_keeps_the_target_best_on_validation(
+    windows, by_target
+) -> None:
+    val = {t: r.chosen.result.best_val_mae_kg for t, r in by_target.by_target.items()}
+    assert by_target.target == min(val, key=val.get)
+    raw_test = windows.raw("test")
+    mech = raw_test.features[raw_test.starts + LENGTH - 1, -1]
+    residual = by_target.by_target["residual"].runs[0]
+    splits = by_target.splits["residual"]
+    # the residual network's estimate plus the mechanical estimate, scored against the payload
+    expected = training.predict_kg(residual.model, splits.test) + mech
+    np.testing.assert_allclose(residual.pred_kg, expected, rtol=1e-6)
+    truth = raw_test.window_targets_kg()
+    assert residual.scores == metrics.regression_metrics(truth, residual.pred_kg, 10_000.0)
+    assert set(by_target.metrics()) == {"absolute", "residual"}
+    assert by_target.table().index.names == ["target", "seed"]
+
+
+def test_training_subset_is_seeded_and_sized() -> None:
+    ids = [f"L{k:02d}" for k in range(20)]
+    quarter = protocols.training_subset(ids, 0.25, seed=1)
+    assert len(quarter) == 5 and set(quarter) <= set(ids) and quarter == sorted(quarter)
+    assert quarter == protocols.training_subset(ids, 0.25, seed=1)
+    assert quarter != protocols.training_subset(ids, 0.25, seed=2)
+    assert protocols.training_subset(ids, 1.0, seed=1) == ids
+    assert len(protocols.training_subset(ids[:2], 0.1, seed=0)) == 1
+    with pytest.raises(ValueError, match="fraction"):
+        protocols.training_subset(ids, 0.0, seed=0)
+
+
+def test_scaling_study_rows_per_fraction_seed_and_view(windows, by_target) -> None:
+    views = windows.test_views()
+    target = by_target.target
+    runs, scaler = by_target.by_target[target], by_target.splits[target].scaler
+    table = specific.scaling_study(
+        windows, JITTER, TINY, SETTINGS, [0], target, [0.5, 1.0], views, runs, scaler
+    )
+    assert len(table) == 2 * len(views)
+    assert set(table.view) == set(views)
+    full = table[(table.fraction == 1.0) & (table.view == "random")].iloc[0]
+    assert full.mae_kg == pytest.approx(runs.runs[0].scores["mae_kg"], rel=1e-5)  # reused
+    half = table[table.fraction == 0.5].iloc[0]
+    assert half.logs == max(1, round(0.5 * len(windows.split["train"])))
+    assert half.hours < full.hours
+    records = protocols.scaling_metrics(table)
+    assert records[0].keys() == {"fraction", "hours", "logs", "seed", "view", "mae_kg", "rer1_pct"}
+
+
+def test_trace_log_adds_back_what_the_residual_target_left_out(windows, by_target) -> None:
+    run, splits = by_target.by_target["residual"].runs[0], by_target.splits["residual"]
+    log_id = windows.split["test"][0]
+    absolute = protocols.trace_log(run.model, splits.scaler, windows, log_id)
+    residual = protocols.trace_log(run.model, splits.scaler, windows, log_id, target="residual")
+    table = pd.read_parquet(windows.decoded_dir.parent / "mechanical" / f"{log_id}.parquet")
+    rows = np.searchsorted(np.arange(len(table)) / 40.0, absolute.t_end_s)
+    np.testing.assert_allclose(
+        residual.estimate_kg - absolute.estimate_kg,
+        table[mechanics.FEATURE_NAME].to_numpy()[rows],
+        rtol=1e-5,
+    )

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from _tiny_fleet import LENGTH, SENSORS, STRIDE, TINY, write_fleet
+from _tiny_fleet import LENGTH, SENSORS, STRIDE, TINY, write_fleet, write_mechanical
 
-from lib import datasets, models, protocols, training
+from lib import datasets, mechanics, metrics, models, protocols, targets, training
 from lib.protocols import transfer
 
 torch.set_num_threads(1)
@@ -164,3 +164,75 @@ def test_findings_of_the_curve(curve) -> None:
     ]  # the counts never reach 8 payloads: no plateau to judge
     assert f"on all {curve.counts[-1]} payloads" in found["transfer_beats_specific"].evidence
     assert "1 payloads" in found["transfer_needs_less_data"].evidence
+
+
+@pytest.fixture(scope="module")
+def residual_target(tmp_path_factory: pytest.TempPathFactory):
+    """M1 windows with the mechanical feature and weighable masks, and a general model of
+    M2, M3 trained on the residual target."""
+    root = tmp_path_factory.mktemp("transfer_residual")
+    decoded = write_fleet(root / "decoded", ("M1", "M2", "M3"))
+    mechanical = write_mechanical(decoded, root / "mechanical")
+    index = datasets.load_index(decoded)
+    ids = index.log_id.tolist()
+    extra = mechanics.load_feature(mechanical, ids)
+    weighable = mechanics.load_weighable(mechanical, ids)
+    others = protocols.log_windows(
+        index[index.machine != "M1"],
+        decoded,
+        SENSORS,
+        length=LENGTH,
+        stride=STRIDE,
+        seed=7,
+        extra=extra,
+    )
+    target = protocols.log_windows(
+        protocols.machine_logs(index, "M1"),
+        decoded,
+        SENSORS,
+        length=LENGTH,
+        stride=STRIDE,
+        seed=7,
+        extra=extra,
+        weighable=weighable,
+    )
+    splits = others.scaled(JITTER, data=targets.as_target(others.data, "residual"))
+    general = transfer.train_general_models(splits, TINY, ["original"], SETTINGS, seed=7)
+    tuning = transfer.FineTuning(
+        target,
+        general.model,
+        general.scaler,
+        TINY,
+        2e-3,
+        SETTINGS.with_lr(1e-3),
+        JITTER,
+        "residual",
+    )
+    return target, tuning
+
+
+def test_fine_tuning_on_the_residual_scores_the_payload(residual_target) -> None:
+    target, tuning = residual_target
+    outcome = tuning.run("all", tuning.prepared(target.split["train"], False), seed=0)
+    raw = target.raw("test")
+    mech = raw.features[raw.starts + LENGTH - 1, -1]
+    np.testing.assert_allclose(
+        outcome.pred_kg, training.predict_kg(outcome.model, outcome.test) + mech, rtol=1e-6
+    )
+    truth = raw.window_targets_kg()
+    assert outcome.scores["mae_kg"] == pytest.approx(np.mean(np.abs(outcome.pred_kg - truth)))
+    assert outcome.scores["mape_pct"] == pytest.approx(
+        metrics.regression_metrics(truth, outcome.pred_kg, 10_000.0)["mape_pct"]
+    )
+
+
+def test_finetune_scaling_rows_per_fraction_seed_and_view(residual_target) -> None:
+    target, tuning = residual_target
+    views = target.test_views()
+    table = transfer.finetune_scaling(tuning, "all", [0.5, 1.0], [0], views)
+    assert len(table) == 2 * len(views) and set(table.view) == set(views)
+    assert table.groupby("fraction").logs.first().tolist() == [
+        max(1, round(0.5 * len(target.split["train"]))),
+        len(target.split["train"]),
+    ]
+    assert (table.mae_kg > 0).all() and table.rer1_pct.between(0, 100).all()

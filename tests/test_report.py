@@ -181,6 +181,38 @@ def test_findings_merge_across_stages(study: Path) -> None:
     assert findings["tl_cnn_beats_cnn"].judgements == ()
 
 
+def _draw(study: Path, seed: int, verdict: str, code: str = "abc") -> None:
+    folder = study / "reports" / "draws" / f"seed-{seed}"
+    _write(folder / "draw.json", {"seed": seed, "commit": "f00", "dirty": False, "code": code})
+    finding = {"mechanical_alone_unreliable": {"verdict": verdict, "evidence": "other draw"}}
+    _write(folder / "mechanical.json", {"findings": finding})
+
+
+def test_a_verdict_another_fleet_draw_contradicts_is_draw_dependent(study: Path) -> None:
+    _draw(study, 8, "not reproduced")
+    _draw(study, 9, "reproduced")
+    _draw(study, 7, "not reproduced")  # this run's own seed (params.yaml): not another draw
+    results = report.collect(study)
+    assert sorted(results.draws) == [8, 9]
+    dependent = results.findings["mechanical_alone_unreliable"]
+    assert dependent.this_draw == "reproduced"
+    assert dependent.other_draws == ((8, "not reproduced"), (9, "reproduced"))
+    assert dependent.verdict == report.DRAW_DEPENDENT
+    agreed = results.findings["positive_pressure_most_correlated"]
+    assert agreed.other_draws == ((8, "not tested"), (9, "not tested"))
+    assert agreed.verdict == report.DRAW_DEPENDENT  # judged here, not on the other draws
+    untested = results.findings["tl_cnn_beats_cnn"]
+    assert untested.verdict == "not tested"  # nowhere judged: the same on every draw
+    html = report.render_index(results, {**FACTS, "code": "abc"}, study / "reports" / "i.html")
+    text = html.read_text()
+    assert "draw-dependent" in text and "seed 8: not reproduced" in text
+    assert "seed 8 (same code); seed 9 (same code)" in text
+    assert report.draws_text(results.draws, "other") == (
+        "seed 8 (OTHER code, from f00); seed 9 (OTHER code, from f00)"
+    )
+    assert report.draws_text({}, "abc").startswith("none")
+
+
 def test_conflicting_judgements_are_kept_with_their_stage(study: Path) -> None:
     _write(
         study / "reports" / "metrics" / "specific.json",
@@ -420,3 +452,19 @@ def test_index_in_headless_chromium(study: Path, chromium: str) -> None:
     (study / "reports" / "figures" / "mechanical" / "residuals.png").write_bytes(b"not a png")
     seen = _browser_check(chromium, page, "browser_check_broken.html")
     assert seen["images_not_loaded"] == ["figures/mechanical/residuals.png"]
+
+
+def test_scores_without_a_window_class_are_exact_means() -> None:
+    everything = {"mae_kg": 200.0, "rer1_pct": 40.0, "mape_max_pct": 2.0, "mape_pct": 9.0, "n": 100}
+    pre = {"mae_kg": 2000.0, "rer1_pct": 0.0, "mape_max_pct": 20.0, "n": 5}
+    after = report.excluding({**everything, "before_first_weighing": pre}, "before_first_weighing")
+    assert after["n"] == 95
+    assert after["mae_kg"] == pytest.approx((100 * 200.0 - 5 * 2000.0) / 95)
+    assert after["rer1_pct"] == pytest.approx(4000.0 / 95)
+    assert "mape_pct" not in after  # skips zero payloads: not derivable
+    assert report.excluding({**everything, "before_first_weighing": None}, "x")["n"] == 100
+    assert report.excluding({**everything, "all": everything}, "all") is None
+    columns = report.view_columns(
+        {"test_views": {"random": {**everything, "before_first_weighing": pre, "weighable": pre}}}
+    )
+    assert list(columns) == ["view (i), after the first weighing", "view (i), weighable windows"]

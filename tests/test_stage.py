@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import yaml
 
 from lib import stage as st
 
@@ -49,8 +50,23 @@ def test_run_stage_writes_every_output(scratch_project: Path) -> None:
     html = (scratch_project / "reports/00_demo.html").read_text()
     assert "st.write_metrics" not in html, "code inputs must be hidden in the HTML report"
     assert "cdnjs" not in html and '<script src="http' not in html
-    assert json.loads((scratch_project / "reports/timing/demo.json").read_text())["wall_s"] > 0
+    timing = json.loads((scratch_project / "reports/timing/demo.json").read_text())
+    assert timing["wall_s"] > 0 and "budget_used_fraction" not in timing  # demo has no budget
     assert result["html"] == scratch_project / "reports/00_demo.html"
+
+
+def test_a_stage_with_a_budget_records_the_share_it_used(
+    scratch_project: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setitem(st.STAGE_BUDGET_MIN, "demo", 2.0)
+    st.run_stage("demo", scratch_project)
+    timing = json.loads((scratch_project / "reports/timing/demo.json").read_text())
+    assert timing["budget_used_fraction"] == pytest.approx(timing["wall_s"] / 120.0, abs=1e-3)
+
+
+def test_every_pipeline_stage_has_a_budget() -> None:
+    stages = yaml.safe_load((Path(__file__).parents[1] / "dvc.yaml").read_text())["stages"]
+    assert set(stages) == set(st.STAGE_BUDGET_MIN)
 
 
 def test_failing_cell_fails_the_stage_with_its_error(scratch_project: Path) -> None:

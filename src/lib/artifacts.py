@@ -43,6 +43,7 @@ class EstimatorBundle:
     finetune_variant: str | None = None  # lib.models.TRAINABLE_VARIANTS, for fine-tuned ones
     n_unique_payloads: int | None = None  # known payloads in its fine-tuning data
     train_log_ids: list[str] | None = None  # the logs it was fine-tuned on
+    target: str = "absolute"  # lib.targets: what the network outputs (payload or residual)
 
     def __post_init__(self) -> None:
         if len(self.feature_names) != self.model.n_features:
@@ -88,6 +89,7 @@ class EstimatorBundle:
             if self.n_unique_payloads is None
             else int(self.n_unique_payloads),
             "train_log_ids": None if self.train_log_ids is None else list(self.train_log_ids),
+            "target": self.target,
         }
 
 
@@ -123,6 +125,7 @@ def load_bundle(path: str | Path, device: torch.device | str | None = None) -> E
         length=int(extra["length"]),
         lr=extra["lr"],
         seed=extra["seed"],
+        target=extra.get("target", "absolute"),
         general_variant=extra["general_variant"],
         finetune_variant=extra["finetune_variant"],
         n_unique_payloads=extra["n_unique_payloads"],
@@ -132,19 +135,22 @@ def load_bundle(path: str | Path, device: torch.device | str | None = None) -> E
 
 @dataclass(frozen=True)
 class Architecture:
-    """The specific stage's choice that the transfer stage builds on: network and learning rate."""
+    """The specific stage's choice that the transfer stage builds on: network, learning rate and
+    learning target (``lib.targets``), each chosen on validation."""
 
     config: RegressorConfig
     lr: float
+    target: str = "absolute"
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able form (the ``config.json`` the transfer stage depends on)."""
-        return {"config": self.config.to_dict(), "lr": self.lr}
+        return {"config": self.config.to_dict(), "lr": self.lr, "target": self.target}
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Architecture:
         """Inverse of ``to_dict``."""
-        return cls(RegressorConfig.from_dict(data["config"]), float(data["lr"]))
+        target = str(data.get("target", "absolute"))
+        return cls(RegressorConfig.from_dict(data["config"]), float(data["lr"]), target)
 
 
 def save_architecture(path: str | Path, architecture: Architecture) -> Path:

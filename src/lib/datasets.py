@@ -15,16 +15,15 @@ windows simply never start where they would cover an unusable sample. Views are 
 ``transform``/``jitter``/``subset_logs`` results may share arrays with their input, so treat
 ``SequenceData`` arrays as read-only.
 
-Rules (thesis): sequences of 20 samples with stride 1 (3.5.2); each log in exactly one of
-train/validation/test (3.5.2); RobustScaler fitted on training data only (3.5.5); jittering
-doubles the data with Gaussian noise on features and label (3.5.6); boom-lowering periods of at
-least one second are excluded (3.6.1).
+Rules (thesis): sequences of 20 samples with stride 1 (3.5.2); each log in exactly one split
+(3.5.2; the split itself is ``lib.splits``); RobustScaler fitted on training data only (3.5.5);
+jittering doubles the data with Gaussian noise on features and label (3.5.6); boom-lowering
+periods of at least one second are excluded (3.6.1).
 """
 
 from __future__ import annotations
 
 import math
-import zlib
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -366,96 +365,6 @@ def _feature_names(
 def _round_half_up(x: float) -> int:
     """Round to the nearest integer, halves up (deterministic, unlike banker's rounding)."""
     return int(math.floor(x + 0.5 + 1e-9))
-
-
-def _stratified_pick(
-    log_ids: list[str], labels: dict[str, float], budget: int, rng: np.random.Generator
-) -> list[str]:
-    """Pick ``budget`` logs: first one per label level that has >= 2 of ``log_ids`` (random
-    level order), then more from levels keeping >= 1 log unpicked, then any (random)."""
-    picked: list[str] = []
-    if budget <= 0:
-        return picked
-    by_level: dict[float, list[str]] = {}
-    for lid in log_ids:
-        by_level.setdefault(labels[lid], []).append(lid)
-    levels = sorted(by_level)
-    for li in rng.permutation(len(levels)):
-        members = by_level[levels[li]]
-        if len(members) >= 2 and len(picked) < budget:
-            choice = members[int(rng.integers(len(members)))]
-            picked.append(choice)
-    left = {lev: [m for m in by_level[lev] if m not in picked] for lev in levels}
-    while len(picked) < budget:
-        spare = [m for lev in levels if len(left[lev]) >= 2 for m in left[lev]]
-        pool = spare or [m for lev in levels for m in left[lev]]
-        if not pool:
-            break
-        choice = pool[int(rng.integers(len(pool)))]
-        picked.append(choice)
-        left[labels[choice]].remove(choice)
-    return picked
-
-
-def split_logs(
-    index: pd.DataFrame,
-    test_fraction: float = 0.2,
-    val_fraction: float = 0.1,
-    seed: int = 0,
-    by: str | None = "machine",
-) -> dict[str, list[str]]:
-    """Log ids per split: train/val/test (each log in exactly one) and calibration (thesis 3.5.2).
-
-    Per ``by`` group (machine): n_test = round(test_fraction * n), n_val = round(val_fraction *
-    n) of its n non-calibration logs (at least 1 each when the fraction > 0 and the group is
-    large enough, always >= 1 train log); test first takes one log of each payload level with
-    >= 2 logs (random level order if the budget is short), then logs of levels that keep >= 1
-    log outside test, then any; val likewise from the rest; train is the rest. Calibration logs
-    go only to "calibration". Deterministic in ``seed`` and independent of the index's row
-    order; a group's draw depends only on (seed, group name).
-    """
-    if not (0 <= test_fraction < 1 and 0 <= val_fraction < 1 and test_fraction + val_fraction < 1):
-        raise ValueError(
-            f"need 0 <= test_fraction, val_fraction and their sum < 1, got "
-            f"{test_fraction}, {val_fraction}"
-        )
-    for col in ("log_id", LABEL_COLUMN, "calibration", *([by] if by else [])):
-        if col not in index.columns:
-            raise ValueError(f"index: missing column {col!r}")
-    if index["log_id"].duplicated().any():
-        raise ValueError("index: duplicated log_id")
-    table = index.assign(
-        log_id=index["log_id"].astype(str),
-        calibration=index["calibration"].map(_as_bool).astype(bool),
-        _group=index[by].astype(str) if by else "",
-    ).sort_values("log_id")
-    out: dict[str, list[str]] = {
-        "train": [],
-        "val": [],
-        "test": [],
-        "calibration": table.loc[table["calibration"], "log_id"].tolist(),
-    }
-    regular = table.loc[~table["calibration"]]
-    labels = dict(zip(regular["log_id"], regular[LABEL_COLUMN].astype(float), strict=True))
-    for group, rows in regular.groupby("_group", sort=True):
-        ids = rows["log_id"].tolist()
-        n = len(ids)
-        rng = np.random.default_rng([int(seed), zlib.crc32(str(group).encode())])
-        n_test = _round_half_up(test_fraction * n)
-        if test_fraction > 0 and n >= 2:
-            n_test = max(n_test, 1)
-        n_test = min(n_test, max(n - 1, 0))
-        n_val = _round_half_up(val_fraction * n)
-        if val_fraction > 0 and n - n_test >= 2:
-            n_val = max(n_val, 1)
-        n_val = min(n_val, max(n - n_test - 1, 0))
-        test = _stratified_pick(ids, labels, n_test, rng)
-        rest = [lid for lid in ids if lid not in test]
-        val = _stratified_pick(rest, labels, n_val, rng)
-        out["test"] += test
-        out["val"] += val
-        out["train"] += [lid for lid in rest if lid not in val]
-    return {k: sorted(v) for k, v in out.items()}
 
 
 def covered_rows(data: SequenceData) -> np.ndarray:

@@ -316,6 +316,37 @@ def learning_curves(
     return fig
 
 
+def scaling_figure(
+    table: pd.DataFrame, references: Mapping[str, Mapping[str, float]], title: str
+) -> plt.Figure:
+    """Test MAE (left) and 1%RER (right) against training hours, one colour per test view:
+    seeds as dots, their mean as a line; ``references[estimator][view]`` (MAE, e.g. the
+    mechanical and trees baselines trained on all hours) as dotted horizontal lines."""
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.4))
+    palette = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    colors = {v: palette[k % len(palette)] for k, v in enumerate(table.view.unique())}
+    panels = (("mae_kg", "MAE [kg]"), ("rer1_pct", "1%RER [%]"))
+    for ax, (key, label) in zip(axes, panels, strict=True):
+        for view, rows in table.groupby("view", sort=False):
+            mean = rows.groupby("fraction")[["hours", key]].mean()  # seeds draw other logs
+            ax.plot(rows.hours, rows[key], "o", color=colors[view], alpha=0.5, ms=4)
+            ax.plot(mean.hours, mean[key], "-", color=colors[view], label=f"deep, {view}")
+            for k, (name, by_view) in enumerate(references.items()):
+                if view in by_view and key in by_view[view]:
+                    ax.axhline(
+                        by_view[view][key],
+                        color=colors[view],
+                        ls=(":", "-.", "--")[k % 3],
+                        lw=1,
+                        label=f"{name}, {view}",
+                    )
+        ax.set_xlabel("training data [h]")
+        ax.set_ylabel(label)
+    axes[1].legend(fontsize=7, loc="center left", bbox_to_anchor=(1.02, 0.5))
+    fig.suptitle(title, fontsize=10)
+    return fig
+
+
 def estimates_over_time(
     ax: plt.Axes,
     t_s: np.ndarray,

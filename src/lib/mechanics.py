@@ -48,8 +48,9 @@ import pandas as pd
 from filterpy.kalman import KalmanFilter
 from scipy.optimize import least_squares
 
-from lib.datasets import LOWERING_THRESHOLD_RAD_S, build_sequences, lowering_mask, split_logs
+from lib.datasets import LOWERING_THRESHOLD_RAD_S, build_sequences, lowering_mask
 from lib.metrics import regression_metrics
+from lib.splits import SplitPolicy, split_logs
 
 G_M_S2 = 9.81
 REQUIRED_COLUMNS: tuple[str, ...] = (
@@ -71,6 +72,7 @@ MIN_BOOM_RANGE_RAD = math.radians(3.0)
 MIN_PRESSURE_RANGE_PA = 1.0e4
 MIN_PAYLOAD_SEPARATION_KG = 1.0
 FEATURE_NAME = "mechanical_payload_kg"  # the filtered estimate the deep models take as input
+WEIGHABLE_COLUMN = "mechanical_weighable"  # per sample: the torque balance applies (weighable_mask)
 STOP_PERCENTILE = 1.0  # lower end stop: this percentile of the lifts' frame-relative boom angle
 CALIBRATION_FILE = "calibration.json"
 
@@ -542,7 +544,7 @@ def estimate_log(
             if "t_s" in table
             else np.arange(len(table)) / rate_hz,
             "mechanical_raw_kg": raw,
-            "mechanical_weighable": valid,
+            WEIGHABLE_COLUMN: valid,
             FEATURE_NAME: filtered,
         }
     )
@@ -569,6 +571,21 @@ def load_feature(estimates_dir: Path, log_ids: Sequence[str]) -> dict[str, dict[
         table = pd.read_parquet(estimates_dir / f"{lid}.parquet", columns=[FEATURE_NAME])
         out[str(lid)] = {FEATURE_NAME: table[FEATURE_NAME].to_numpy(np.float64)}
     return out
+
+
+def load_weighable(estimates_dir: Path, log_ids: Sequence[str]) -> dict[str, np.ndarray]:
+    """Per log, the samples where the torque balance weighs (``WEIGHABLE_COLUMN``: boom clear of
+    its lower end stop, not lowering, inputs finite), as written by the mechanical stage."""
+    estimates_dir = Path(estimates_dir)
+    missing = [lid for lid in log_ids if not (estimates_dir / f"{lid}.parquet").exists()]
+    if missing:
+        raise ValueError(f"{estimates_dir}: no mechanical estimate for log(s) {missing[:10]}")
+    return {
+        str(lid): pd.read_parquet(estimates_dir / f"{lid}.parquet", columns=[WEIGHABLE_COLUMN])[
+            WEIGHABLE_COLUMN
+        ].to_numpy(bool)
+        for lid in log_ids
+    }
 
 
 def calibration_lifts(
@@ -709,6 +726,7 @@ class EstimateWindows:
     length: int
     stride: int
     seed: int  # of the log split
+    policy: SplitPolicy = SplitPolicy()
 
     def of_logs(self, logs: pd.DataFrame) -> pd.DataFrame:
         """One row per window of ``logs``: its log's columns, the filtered estimate at its last
@@ -731,7 +749,7 @@ class EstimateWindows:
 
     def test_logs(self, index: pd.DataFrame, machine: str) -> pd.DataFrame:
         """The index rows of ``machine``'s test logs (empty when its split has none)."""
-        split = split_logs(index[index.machine == machine], seed=self.seed)
+        split = split_logs(index[index.machine == machine], self.policy, seed=self.seed)
         return index[index.log_id.isin(split["test"])]
 
     def of_test(self, index: pd.DataFrame, machine: str) -> pd.DataFrame:

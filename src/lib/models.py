@@ -95,6 +95,10 @@ def _scale_width(units: int, width: float) -> int:
     return max(1, math.floor(units * width + 0.5))
 
 
+OUTPUTS = ("softplus", "linear")
+"""Output activation: softplus keeps a payload estimate >= 0 (the thesis); a residual over the
+mechanical estimate (``lib.targets``) is signed, so it needs a linear output."""
+
 _BATCH_NORMS = (nn.BatchNorm1d, nn.BatchNorm2d, nn.BatchNorm3d, nn.SyncBatchNorm)
 _WIDTH_FIELDS = ("dense_in", "rnn_units", "conv_filters")
 _WIDTH_TUPLE_FIELDS = ("td_dense", "td_dense_after_conv", "head")
@@ -118,12 +122,15 @@ class RegressorConfig:
     head: tuple[int, ...] = (150, 80, 80)
     batch_norm: bool = False
     width: float = 1.0
+    output: str = "softplus"  # OUTPUTS: softplus for a payload (>= 0), linear for a residual
 
     def __post_init__(self) -> None:
         for name in _WIDTH_TUPLE_FIELDS:  # lists (e.g. from JSON) become hashable tuples
             object.__setattr__(self, name, tuple(int(u) for u in getattr(self, name)))
         if self.rnn not in RNN_KINDS:
             raise ValueError(f"rnn must be one of {RNN_KINDS}, got {self.rnn!r}")
+        if self.output not in OUTPUTS:
+            raise ValueError(f"output must be one of {OUTPUTS}, got {self.output!r}")
         if not (math.isfinite(self.width) and self.width > 0):
             raise ValueError(f"width must be finite and > 0, got {self.width}")
         for name in _WIDTH_FIELDS:
@@ -291,7 +298,10 @@ class PayloadRegressor(nn.Module):
             h = torch.relu(layer(h))
         if self.fine_tune_hidden is not None:
             h = torch.relu(self.fine_tune_hidden(h))
-        return nn.functional.softplus(self.output(h)).squeeze(-1)
+        out = self.output(h)
+        if self.config.output == "softplus":
+            out = nn.functional.softplus(out)
+        return out.squeeze(-1)
 
 
 def general_config(base: RegressorConfig, variant: str) -> RegressorConfig:
@@ -319,8 +329,8 @@ def replace_head(model: PayloadRegressor, hidden: int = FINE_TUNE_HIDDEN) -> Pay
     """Fine-tuning head (thesis 3.3.2), in place: output -> Dense(hidden, ReLU) + new Dense(1).
 
     Both new layers are initialized with torch's current RNG (seed before calling for
-    reproducibility) and placed on the old output's device; softplus stays. ``hidden`` is not
-    scaled by the config's width. Raises if the head was already replaced.
+    reproducibility) and placed on the old output's device; the output activation stays.
+    ``hidden`` is not scaled by the config's width. Raises if the head was already replaced.
     """
     if hidden < 1:
         raise ValueError(f"hidden must be >= 1, got {hidden}")

@@ -20,6 +20,7 @@ FIGURES = "reports/figures"  # <stage>/<name>.png
 EXECUTED = "reports/executed"  # executed notebooks (outputs, never dependencies)
 PLOTS = "reports/plots"  # CSV tables behind `dvc plots show`
 INDEX_HTML = "reports/index.html"  # the study report
+DRAWS = "reports/draws"  # seed-<seed>/: metrics of the default profile on other fleet draws
 
 
 def raw_dir(root: Path) -> Path:
@@ -67,3 +68,8 @@ def plots_dir(root: Path) -> Path:
     path = Path(root) / PLOTS
     path.mkdir(parents=True, exist_ok=True)
     return path
+
+
+def draws_dir(root: Path) -> Path:
+    """``reports/draws``: one ``seed-<seed>/`` folder of stage metrics per other fleet draw."""
+    return Path(root) / DRAWS

@@ -30,8 +30,8 @@ from urllib.parse import quote, unquote, urlsplit
 import numpy as np
 import pandas as pd
 
-from lib import paths
-from lib.stage import load_params
+from lib import draws, paths
+from lib.stage import STAGE_BUDGET_MIN, load_params
 from lib.thesis import (
     THESIS_FEATURE_NAMES,
     THESIS_FINDINGS,
@@ -62,6 +62,7 @@ NOT_RUN = "not run"  # the stage has no metrics file
 NOT_REPORTED = "not reported"  # the stage ran but its metrics lack this value
 VERDICTS = ("reproduced", "partly reproduced", "not reproduced", "not tested")
 CONFLICTING = "conflicting"  # two stages judged one finding differently
+DRAW_DEPENDENT = "draw-dependent"  # another fleet draw (lib.draws) gave another verdict
 FIGURE_SUFFIXES = (".png", ".svg", ".jpg", ".jpeg", ".gif", ".webp")
 
 # Table 4.1-4.3 metric keys -> row labels
@@ -119,14 +120,29 @@ class FindingResult:
 
     finding: Finding
     judgements: tuple[Judgement, ...] = ()
+    other_draws: tuple[tuple[int, str], ...] = ()  # (seed, verdict) of each other fleet draw
+
+    @property
+    def this_draw(self) -> str:
+        """``not tested`` if no stage judged it, the shared verdict, or ``conflicting``."""
+        return draw_verdict([j.verdict for j in self.judgements])
 
     @property
     def verdict(self) -> str:
-        """``not tested`` if no stage judged it, the shared verdict, or ``conflicting``."""
-        verdicts = {j.verdict for j in self.judgements}
-        if not verdicts:
-            return "not tested"
-        return verdicts.pop() if len(verdicts) == 1 else CONFLICTING
+        """This draw's verdict, or ``draw-dependent`` when another fleet draw differs."""
+        mine = self.this_draw
+        if any(v != mine for _, v in self.other_draws):
+            return DRAW_DEPENDENT
+        return mine
+
+
+def draw_verdict(stage_verdicts: Sequence[str]) -> str:
+    """One draw's verdict on a finding from its stages': ``not tested`` if none, the shared
+    verdict, or ``conflicting``."""
+    verdicts = set(stage_verdicts)
+    if not verdicts:
+        return "not tested"
+    return verdicts.pop() if len(verdicts) == 1 else CONFLICTING
 
 
 @dataclass
@@ -140,6 +156,7 @@ class StudyResults:
     figures: dict[str, list[str]] = field(default_factory=dict)
     stage_reports: dict[str, str] = field(default_factory=dict)
     findings: dict[str, FindingResult] = field(default_factory=dict)
+    draws: dict[int, dict[str, Any]] = field(default_factory=dict)  # seed -> draw.json
 
     @property
     def conflicts(self) -> list[FindingResult]:
@@ -227,8 +244,23 @@ def collect(root: Path) -> StudyResults:
         report = _stage_report(reports, stage)
         if report is not None:
             results.stage_reports[stage] = report
+    other = draws.load_draws(root)
+    own_seed = (
+        load_params(Path(root)).get("seed") if (Path(root) / "params.yaml").is_file() else None
+    )
+    other = {seed: d for seed, d in other.items() if seed != own_seed}
+    results.draws = {seed: d["draw"] for seed, d in other.items()}
+    by_draw = {seed: draws.verdicts_of(d["metrics"]) for seed, d in other.items()}
     results.findings = {
-        f.id: FindingResult(f, tuple(judged.get(f.id, ()))) for f in THESIS_FINDINGS
+        f.id: FindingResult(
+            f,
+            tuple(judged.get(f.id, ())),
+            tuple(
+                (seed, draw_verdict(list(v.get(f.id, {}).values())))
+                for seed, v in sorted(by_draw.items())
+            ),
+        )
+        for f in THESIS_FINDINGS
     }
     return results
 
@@ -262,6 +294,42 @@ def _comparison(rows: Sequence[tuple[str, float, float | str]], index_name: str)
     )
 
 
+def excluding(scores: Mapping[str, Any], subset: str) -> dict[str, float] | None:
+    """The mean metrics of all windows but ``scores[subset]``'s (mae_kg, rer1_pct,
+    mape_max_pct: means, so ``(n * all - n_sub * sub) / (n - n_sub)`` is exact; MAPE, which
+    skips zero payloads, is not derivable and left out); all windows' when the subset is
+    empty, None when it is every window."""
+    part = scores.get(subset)
+    if not part:
+        return {k: float(scores[k]) for k in ("mae_kg", "rer1_pct", "mape_max_pct", "n")}
+    n, n_sub = float(scores["n"]), float(part["n"])
+    if n - n_sub <= 0:
+        return None
+    out = {
+        k: (n * float(scores[k]) - n_sub * float(part[k])) / (n - n_sub)
+        for k in ("mae_kg", "rer1_pct", "mape_max_pct")
+    }
+    return {**out, "n": n - n_sub}
+
+
+def view_columns(metrics: Mapping[str, Any]) -> dict[str, dict[str, float]]:
+    """Extra columns of Tables 4.2 / 4.3 from a stage's ``test_views``: view (i) after the first
+    weighing and on weighable windows only, and view (ii), the held-out loadings."""
+    views = metrics.get("test_views") or {}
+    columns: dict[str, dict[str, float]] = {}
+    random = views.get("random")
+    if random:
+        after = excluding(random, "before_first_weighing")
+        if after:
+            columns["view (i), after the first weighing"] = after
+        if random.get("weighable"):
+            columns["view (i), weighable windows"] = dict(random["weighable"])
+    held = views.get("held_out_loadings")
+    if held:
+        columns["view (ii): held-out loadings"] = dict(held)
+    return columns
+
+
 def thesis_tables(results: StudyResults) -> dict[str, pd.DataFrame]:
     """The thesis's Tables 3.1 and 4.1-4.4 beside this study's values.
 
@@ -293,6 +361,11 @@ def thesis_tables(results: StudyResults) -> dict[str, pd.DataFrame]:
             ],
             "metric",
         )
+    for name, stage in (("Table 4.2", "specific"), ("Table 4.3", "transfer")):
+        for label, column in view_columns(results.metrics.get(stage, {})).items():
+            tables[name][label] = pd.Series(
+                {ERROR_METRICS[k]: v for k, v in column.items() if k in ERROR_METRICS}
+            )
     tables["Table 4.4"] = _comparison(
         [
             (
@@ -357,6 +430,7 @@ def run_facts(root: Path, generated_at: str | None = None) -> dict[str, Any]:
         "seeds": _seeds(params),
         "git_commit": commit or "unknown",
         "git_dirty": None if status is None else bool(status),
+        "code": draws.code_fingerprint(root),
         "wall_s": wall_s,
         "total_wall_s": float(sum(wall_s.values())),
         "generated_at": generated_at,
@@ -384,6 +458,7 @@ p.caption { margin: 0.2em 0; color: #555; font-size: 0.92em; }
 .v-not-reproduced { background: #f8d7da; color: #721c24; }
 .v-not-tested { background: #e2e3e5; color: #383d41; }
 .v-conflicting { background: #5a2d82; color: #fff; }
+.v-draw-dependent { background: #fff3cd; color: #856404; }
 ul.findings { list-style: none; padding-left: 0; }
 ul.findings > li { margin: 0.8em 0; }
 ul.findings .evidence { margin: 0.2em 0 0 1em; color: #333; }
@@ -440,12 +515,18 @@ def _findings_html(results: StudyResults) -> str:
             f"<strong>{_e(j.stage)}</strong>: {_e(j.evidence or 'no evidence given')}</div>"
             for j in result.judgements
         )
+        if result.other_draws:
+            others = "; ".join(f"seed {seed}: {v}" for seed, v in result.other_draws)
+            evidence += (
+                f'<div class="evidence"><strong>fleet draws</strong>: this run '
+                f"{_e(result.this_draw)}; {_e(others)}</div>"
+            )
         items.append(
             f'<li id="finding-{_e(f.id)}">{_badge(result.verdict)} {_e(f.statement)} '
             f'<span class="section-ref">(thesis section {_e(f.section)}; id {_e(f.id)})</span>'
             f"{evidence}</li>"
         )
-    counts = {v: 0 for v in (*VERDICTS, CONFLICTING)}
+    counts = {v: 0 for v in (*VERDICTS, CONFLICTING, DRAW_DEPENDENT)}
     for result in results.findings.values():
         counts[result.verdict] += 1
     summary = ", ".join(f"{n} {v}" for v, n in counts.items() if n)
@@ -454,6 +535,19 @@ def _findings_html(results: StudyResults) -> str:
 
 def _seconds(value: float) -> str:
     return f"{value:.1f} s" if value < 120 else f"{value:.1f} s ({value / 60:.1f} min)"
+
+
+def draws_text(records: Mapping[int, Mapping[str, Any]], code: str | None) -> str:
+    """The other fleet draws in one line: seed, and whether their code is this run's
+    (``lib.draws.code_fingerprint``)."""
+    if not records:
+        return "none (python -m lib.draws run --seed N adds one)"
+    parts = []
+    for seed, record in sorted(records.items()):
+        same = code is not None and record.get("code") == code
+        source = str(record.get("commit") or "unknown commit")[:12]
+        parts.append(f"seed {seed} ({'same code' if same else f'OTHER code, from {source}'})")
+    return "; ".join(parts)
 
 
 def _facts_html(results: StudyResults, facts: Mapping[str, Any], out_dir: Path) -> str:
@@ -477,6 +571,7 @@ def _facts_html(results: StudyResults, facts: Mapping[str, Any], out_dir: Path) 
             _seconds(float(total)) if total is not None else "unknown",
         ),
         ("generated", facts.get("generated_at", "not recorded")),
+        ("other fleet draws (lib.draws)", draws_text(results.draws, facts.get("code"))),
     ]
     facts_rows = "".join(f'<tr><th scope="row">{_e(k)}</th><td>{_e(v)}</td></tr>' for k, v in rows)
     wall_s = facts.get("wall_s") or {}
@@ -492,16 +587,19 @@ def _facts_html(results: StudyResults, facts: Mapping[str, Any], out_dir: Path) 
         )
         status = "run" if results.ran(stage) else NOT_RUN
         wall = _seconds(float(wall_s[stage])) if stage in wall_s else "-"
+        budget = STAGE_BUDGET_MIN.get(stage)
+        share = f"{float(wall_s[stage]) / 60 / budget:.0%}" if budget and stage in wall_s else "-"
         n_figures = len(results.figures.get(stage, []))
         stage_rows.append(
             f'<tr><th scope="row">{name}</th><td>{_e(status)}</td><td>{_e(wall)}</td>'
-            f"<td>{n_figures}</td></tr>"
+            f"<td>{_e(share)}</td><td>{n_figures}</td></tr>"
         )
     return (
         f'<table class="facts"><thead><tr><th>fact</th><th>value</th></tr></thead>'
         f"<tbody>{facts_rows}</tbody></table>"
         '<table class="stages"><thead><tr><th>stage report</th><th>status</th>'
-        f"<th>wall time</th><th>figures</th></tr></thead><tbody>{''.join(stage_rows)}</tbody>"
+        "<th>wall time</th><th>of its budget (default profile, 2 cores)</th><th>figures</th>"
+        f"</tr></thead><tbody>{''.join(stage_rows)}</tbody>"
         "</table>"
     )
 

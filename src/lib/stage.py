@@ -32,6 +32,21 @@ _ANSI = re.compile(r"\x1b\[[0-9;]*m")
 _OFFLINE_MARKER = "<!-- rendered offline by lib.stage: no external scripts -->"
 
 
+STAGE_BUDGET_MIN = {
+    "simulate": 2.0,
+    "decode": 1.0,
+    "autocorrelation": 0.5,
+    "feature_importance": 1.5,
+    "mechanical": 2.0,
+    "specific": 5.0,
+    "transfer": 6.0,
+    "classifiers": 3.0,
+    "report": 1.0,
+}
+"""Wall-clock budget per stage of the default profile on 2 cores, minutes (DEVELOPERS.md; it
+gives autocorrelation + feature importance 2 together, the report none: 1 here)."""
+
+
 class StageError(RuntimeError):
     """A stage could not be set up or its notebook failed."""
 
@@ -281,7 +296,10 @@ def run_stage(stage: str, root: Path | None = None) -> dict[str, Any]:
         ) from None
     if not metrics.is_file():
         raise StageError(f"stage {stage!r} finished but did not write {metrics}")
-    record_timing(stage, {"stage": stage, "wall_s": round(wall_s, 2)}, root)
+    timing: dict[str, Any] = {"stage": stage, "wall_s": round(wall_s, 2)}
+    if stage in STAGE_BUDGET_MIN:  # of the default profile's budget (2 cores)
+        timing["budget_used_fraction"] = round(wall_s / (60.0 * STAGE_BUDGET_MIN[stage]), 3)
+    record_timing(stage, timing, root)
     print(f"[{stage}] done in {wall_s:.1f} s -> {html.relative_to(root)}")
     return {"stage": stage, "wall_s": wall_s, "executed": executed, "html": html}
 

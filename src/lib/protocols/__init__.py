@@ -23,8 +23,9 @@ import pandas as pd
 import torch
 from torch import nn
 
-from lib import datasets, mechanics, thesis, training
+from lib import baselines, datasets, evaluation, mechanics, splits, thesis, training, window_policy
 from lib.datasets import SequenceData, WindowScaler
+from lib.splits import SplitPolicy
 
 if TYPE_CHECKING:
     from lib.verdicts import Verdict
@@ -111,15 +112,49 @@ class LogWindows:
     decoded_dir: Path
     features: list[str]
     extra: Mapping[str, Mapping[str, np.ndarray]] | None  # extra per-sample features per log
+    weighable: Mapping[str, np.ndarray] | None = None  # per-sample weighable mask per log
 
     def describe(self) -> str:
-        """Logs per split (train/val/test), for a log line."""
-        return "logs " + "/".join(str(len(self.split[k])) for k in ("train", "val", "test"))
+        """Logs per split (train/val/test/held_out), for a log line."""
+        parts = ("train", "val", "test", "held_out")
+        return (
+            "logs "
+            + "/".join(str(len(self.split.get(k, []))) for k in parts)
+            + (" (train/val/test/held-out loadings)")
+        )
 
     @property
     def full_scale_kg(self) -> float:
         """Full-scale load of the (first) machine: the 1 % target's reference."""
         return float(self.logs[datasets.FULL_SCALE_COLUMN].iloc[0])
+
+    def raw(self, part: str, data: SequenceData | None = None) -> SequenceData | None:
+        """Unscaled windows of one split (of ``data`` if given); None when it holds no log."""
+        ids = self.split.get(part, [])
+        return (self.data if data is None else data).subset_logs(ids) if ids else None
+
+    def test_views(self) -> dict[str, evaluation.TestView]:
+        """The test views present (``random``: split "test"; ``held_out_loadings``: split
+        "held_out"), each with its window classes (needs ``weighable``)."""
+        if self.weighable is None:
+            raise ValueError("test_views needs the weighable masks (the mechanical estimates)")
+        views = {}
+        for name, part in zip(evaluation.VIEWS, ("test", "held_out"), strict=True):
+            raw = self.raw(part)
+            if raw is not None:
+                classes = window_policy.classify_windows(raw, self.weighable)
+                views[name] = evaluation.TestView(name, raw, classes, self.full_scale_kg)
+        return views
+
+    def composition(self) -> pd.DataFrame:
+        """Logs, loadings, scenarios (``splits.composition``) and windows per split."""
+        table = splits.composition(self.logs, self.split)
+        windows = {
+            part: len(raw) if (raw := self.raw(part)) is not None else 0
+            for part in table.index
+            if part != "calibration"
+        }
+        return table.assign(windows=pd.Series(windows)).fillna({"windows": 0})
 
     def scaled(
         self,
@@ -128,8 +163,9 @@ class LogWindows:
         train_ids: Sequence[str] | None = None,
         data: SequenceData | None = None,
     ) -> ScaledSplits:
-        """``datasets.model_splits`` of these windows (or of ``data``, e.g. fewer columns);
-        ``train_ids`` replaces the training logs, ``scaler`` the one fitted on them."""
+        """``datasets.model_splits`` of these windows (or of ``data``, e.g. fewer columns or
+        another target); ``train_ids`` replaces the training logs, ``scaler`` the one fitted on
+        them."""
         split = dict(self.split) if train_ids is None else {**self.split, "train": train_ids}
         tr, va, te, fitted = datasets.model_splits(
             self.data if data is None else data,
@@ -140,6 +176,29 @@ class LogWindows:
             scaler=scaler,
         )
         return ScaledSplits(tr, va, te, fitted)
+
+
+def training_subset(log_ids: Sequence[str], fraction: float, seed: int) -> list[str]:
+    """A seeded random ``fraction`` of the training logs (at least one), sorted."""
+    if not 0 < fraction <= 1:
+        raise ValueError(f"fraction must be in (0, 1], got {fraction}")
+    ids = sorted(str(x) for x in log_ids)
+    n = max(1, int(round(fraction * len(ids))))
+    rng = np.random.default_rng([int(seed), int(round(fraction * 1000))])
+    return sorted(rng.choice(ids, n, replace=False).tolist())
+
+
+def logs_hours(logs: pd.DataFrame, log_ids: Sequence[str]) -> float:
+    """Recorded hours of these logs (the index's ``duration_s``)."""
+    return float(logs.loc[logs.log_id.isin(list(log_ids)), "duration_s"].sum() / 3600.0)
+
+
+def scaling_metrics(table: pd.DataFrame) -> list[dict[str, object]]:
+    """The ``scaling`` entry of the metrics: one record per (fraction, seed, view)."""
+    return [
+        {k: (v.item() if hasattr(v, "item") else v) for k, v in row.items()}
+        for row in table.to_dict("records")
+    ]
 
 
 def machine_logs(index: pd.DataFrame, machine: str) -> pd.DataFrame:
@@ -158,14 +217,17 @@ def log_windows(
     length: int,
     stride: int,
     seed: int,
+    policy: SplitPolicy | None = None,
     extra: Mapping[str, Mapping[str, np.ndarray]] | None = None,
+    weighable: Mapping[str, np.ndarray] | None = None,
 ) -> LogWindows:
-    """Split ``logs`` by log (``datasets.split_logs``) and build their windows."""
-    split = datasets.split_logs(logs, seed=seed)
+    """Split ``logs`` by log (``lib.splits.split_logs`` under ``policy``) and build their
+    windows."""
+    split = splits.split_logs(logs, policy or SplitPolicy(), seed=seed)
     data = datasets.build_sequences(
         logs, decoded_dir, features, length=length, stride=stride, extra_features=extra
     )
-    return LogWindows(logs, split, data, Path(decoded_dir), list(features), extra)
+    return LogWindows(logs, split, data, Path(decoded_dir), list(features), extra, weighable)
 
 
 def machine_windows(
@@ -176,16 +238,29 @@ def machine_windows(
     length: int,
     stride: int,
     seed: int,
+    policy: SplitPolicy | None = None,
     estimates_dir: Path | None = None,
+    use_mechanical: bool = True,
 ) -> LogWindows:
-    """``log_windows`` of one machine's decoded logs, with the mechanical estimate (stage 04)
-    as an extra feature when ``estimates_dir`` is given."""
+    """``log_windows`` of one machine's decoded logs; with ``estimates_dir`` (stage 04) the
+    weighable masks of the window policy, and the mechanical estimate as an extra feature
+    when ``use_mechanical``."""
     logs = machine_logs(datasets.load_index(decoded_dir), machine)
-    extra = None
+    extra = weighable = None
     if estimates_dir is not None:
-        extra = mechanics.load_feature(estimates_dir, logs.log_id.tolist())
+        ids = logs.log_id.tolist()
+        weighable = mechanics.load_weighable(estimates_dir, ids)
+        extra = mechanics.load_feature(estimates_dir, ids) if use_mechanical else None
     return log_windows(
-        logs, decoded_dir, features, length=length, stride=stride, seed=seed, extra=extra
+        logs,
+        decoded_dir,
+        features,
+        length=length,
+        stride=stride,
+        seed=seed,
+        policy=policy,
+        extra=extra,
+        weighable=weighable,
     )
 
 
@@ -212,8 +287,10 @@ def trace_log(
     windows: LogWindows,
     log_id: str,
     device: torch.device | str | None = None,
+    target: str = "absolute",
 ) -> LogTrace:
-    """Estimates over time of one log of ``windows`` (stride 1, scaled like the model's data)."""
+    """Estimates over time of one log of ``windows`` (stride 1, scaled like the model's data;
+    what the learning ``target`` left out added back)."""
     one = windows.logs[windows.logs.log_id == log_id]
     extra = {log_id: windows.extra[log_id]} if windows.extra else None
     one_data = datasets.build_sequences(
@@ -224,7 +301,7 @@ def trace_log(
         stride=1,
         extra_features=extra,
     )
-    estimate = training.predict_kg(model, scaler.transform(one_data), device=device)
+    estimate = evaluation.deep_estimator(model, scaler, target, device)(one_data)
     table = pd.read_parquet(windows.decoded_dir / one.path.iloc[0])
     t_end = table.t_s.to_numpy()[one_data.starts + windows.data.length - 1]
     return LogTrace(
@@ -235,6 +312,40 @@ def trace_log(
         estimate_kg=estimate,
         truth_kg=float(one[datasets.LABEL_COLUMN].iloc[0]),
     )
+
+
+MECHANICAL = "mechanical (04)"
+TREES = "trees on window summaries"
+
+
+def baseline_board(
+    windows: LogWindows,
+    name: str,
+    estimator: evaluation.Estimator,
+    seed: int,
+    with_mechanical: bool = True,
+) -> tuple[evaluation.Scoreboard, baselines.TreesBaseline]:
+    """``estimator`` (called ``name``) on the test views of ``windows`` beside its baselines on
+    the same windows: the mechanical estimate (when the windows carry it) and gradient-boosted
+    trees fitted on the training windows' summaries (options chosen on validation)."""
+    board = evaluation.Scoreboard(windows.test_views())
+    board.add(name, estimator)
+    if with_mechanical and mechanics.FEATURE_NAME in windows.data.feature_names:
+        board.add(MECHANICAL, evaluation.mechanical_estimator)
+    trees = baselines.fit_trees(windows.raw("train"), windows.raw("val"), seed)
+    board.add(TREES, trees.predict_kg)
+    return board, trees
+
+
+def baseline_metrics(board: evaluation.Scoreboard, name: str) -> dict[str, Any]:
+    """The ``test_views`` and ``baselines`` entries of a stage's metrics for estimator ``name``."""
+    return {
+        "test_views": evaluation.view_metrics(board.scores[name]),
+        "baselines": {
+            "mechanical": evaluation.view_metrics(board.scores.get(MECHANICAL, {})),
+            "trees": evaluation.view_metrics(board.scores[TREES]),
+        },
+    }
 
 
 def findings_markdown(findings: Mapping[str, Verdict]) -> str:

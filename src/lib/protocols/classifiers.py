@@ -23,10 +23,11 @@ import torch
 from sklearn.metrics import roc_auc_score
 from torch import nn
 
-from lib import datasets, metrics, models, reliability, thesis, training, verdicts
+from lib import datasets, metrics, models, reliability, splits, targets, thesis, training, verdicts
 from lib.artifacts import EstimatorBundle
 from lib.datasets import SequenceData
 from lib.protocols import TrainSettings, machine_logs
+from lib.splits import SplitPolicy
 
 PARTS = ("train", "val", "test")
 CLASSIFIERS = {"cnn": "CNN", "ae": "AE", "tl_cnn": "TL-CNN"}  # key -> label
@@ -122,7 +123,8 @@ def scaled_machine_windows(
         raise ValueError(
             f"features {data.feature_names} differ from the estimator's {estimator.feature_names}"
         )
-    return logs, estimator.scaler.transform(data)
+    # labels in the estimator's target: a window's error is the same under either (lib.targets)
+    return logs, estimator.scaler.transform(targets.as_target(data, estimator.target))
 
 
 def labelled(
@@ -132,12 +134,16 @@ def labelled(
     n_folds: int,
     estimator: nn.Module | None = None,
     device: torch.device | str | None = None,
+    policy: SplitPolicy | None = None,
 ) -> LabelledWindows:
     """Labels of one machine's windows (``data``, scaled) on its split by log: train and val
     cross-fitted over ``n_folds`` folds together; test from ``estimator`` (the target machine),
-    else cross-fitted over two folds (no test part with a single test log)."""
+    else cross-fitted over two folds (no test part with a single test log). The split is the
+    estimators' (same ``policy`` and seed), so no estimator-training log is ever a test log; the
+    held-out loadings join the test part (the estimator never saw them either)."""
     seed = recipe.seed
-    split = datasets.split_logs(logs, seed=seed)
+    split = splits.split_logs(logs, policy or SplitPolicy(), seed=seed)
+    split["test"] = sorted(split["test"] + split["held_out"])
     test = data.subset_logs(split["test"])
     fit_logs = data.subset_logs(split["train"] + split["val"])
     oof = reliability.out_of_fold_errors(fit_logs, recipe.fit, n_folds, seed, device=device)

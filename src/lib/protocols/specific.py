@@ -3,8 +3,11 @@
 ``architecture_search`` runs the optuna search (``lib.search``) on the jittered training and
 validation windows; ``train_over_seeds`` trains the chosen architecture once per seed and keeps
 the seed of lowest *validation* MAE (``SeedRuns.chosen``), scoring every seed on test;
+``train_targets`` does so for each learning target (``lib.targets``: the payload, or its residual
+over the mechanical estimate) and keeps the target of lowest validation MAE;
 ``mechanical_same_windows`` scores the mechanical estimate (stage 04) on the very test windows;
 ``mechanical_ablation`` retrains the same architecture and seeds without that feature (5.1);
+``scaling_study`` retrains on a fraction of the training logs (test error against data hours);
 ``findings`` judges the thesis's claims (``lib.verdicts``).
 """
 
@@ -18,7 +21,20 @@ import optuna
 import pandas as pd
 import torch
 
-from lib import datasets, decode, mechanics, metrics, models, search, thesis, training, verdicts
+from lib import (
+    datasets,
+    decode,
+    evaluation,
+    mechanics,
+    metrics,
+    models,
+    protocols,
+    search,
+    targets,
+    thesis,
+    training,
+    verdicts,
+)
 from lib.datasets import SequenceData, WindowScaler
 from lib.protocols import Jitter, LogWindows, ScaledSplits, TrainSettings
 
@@ -155,19 +171,81 @@ def train_over_seeds(
     seeds: Sequence[int],
     full_scale_kg: float,
     label: str = "seed",
+    offset_kg: np.ndarray | None = None,
 ) -> SeedRuns:
     """Per seed: seed everything, build ``config``, train (early stopping on validation) and
-    score the test windows (thesis 4.2's final training)."""
+    score the test windows (thesis 4.2's final training). ``offset_kg`` (per test window) is
+    what the learning target left out (``lib.targets.offset_kg``): added back to estimate and
+    label, so the scores are of the payload."""
+    offset = np.zeros(len(splits.test)) if offset_kg is None else np.asarray(offset_kg, float)
+    truth = splits.test.window_targets_kg() + offset
     runs = []
     for seed in seeds:
         print(f"-- {label} {seed}")
         training.seed_everything(seed)
         model = models.PayloadRegressor(config, splits.n_features, splits.train.length)
         result = settings.fit(model, splits.train, splits.val, seed)
-        pred = training.predict_kg(model, splits.test, device=settings.device)
-        scores = metrics.regression_metrics(splits.test.window_targets_kg(), pred, full_scale_kg)
+        pred = training.predict_kg(model, splits.test, device=settings.device) + offset
+        scores = metrics.regression_metrics(truth, pred, full_scale_kg)
         runs.append(SeedRun(seed, model, result, pred, scores))
     return SeedRuns(runs)
+
+
+@dataclass
+class TargetRuns:
+    """The final training once per learning target; the target whose chosen seed has the lowest
+    validation MAE wins (a window's error is the same under both, so the MAEs compare)."""
+
+    by_target: dict[str, SeedRuns]
+    splits: dict[str, ScaledSplits]
+
+    @property
+    def target(self) -> str:
+        """The chosen learning target (first on ties)."""
+        return min(self.by_target, key=lambda t: self.by_target[t].chosen.result.best_val_mae_kg)
+
+    @property
+    def runs(self) -> SeedRuns:
+        """The chosen target's runs."""
+        return self.by_target[self.target]
+
+    def table(self) -> pd.DataFrame:
+        """Per target and seed: best validation MAE, its epoch, and test scores (view i)."""
+        return pd.concat({t: r.table() for t, r in self.by_target.items()}, names=["target"])
+
+    def metrics(self) -> dict[str, dict[str, float]]:
+        """The ``targets`` entry of the metrics: the chosen seed's validation MAE per target."""
+        return {
+            t: {"val_mae_kg": float(r.chosen.result.best_val_mae_kg), "chosen_seed": r.chosen.seed}
+            for t, r in self.by_target.items()
+        }
+
+
+def train_targets(
+    windows: LogWindows,
+    jitter: Jitter,
+    config: models.RegressorConfig,
+    settings: TrainSettings,
+    seeds: Sequence[int],
+    learning_targets: Sequence[str],
+) -> TargetRuns:
+    """``train_over_seeds`` for each learning target on the same logs, windows and jitter."""
+    by_target, all_splits = {}, {}
+    test_raw = windows.raw("test")
+    for target in learning_targets:
+        splits = windows.scaled(jitter, data=targets.as_target(windows.data, target))
+        offset = targets.offset_kg(test_raw, target)
+        by_target[target] = train_over_seeds(
+            splits,
+            targets.model_config(config, target),
+            settings,
+            seeds,
+            windows.full_scale_kg,
+            f"{target} target, seed",
+            offset_kg=offset,
+        )
+        all_splits[target] = splits
+    return TargetRuns(by_target, all_splits)
 
 
 def mechanical_same_windows(windows: LogWindows) -> dict[str, float] | None:
@@ -215,6 +293,55 @@ class WindowErrors:
     def by_scenario_metrics(self) -> dict[str, dict[str, float]]:
         """The ``by_scenario`` entry of the stage's metrics."""
         return metrics.rows_as_floats(self.by_scenario)
+
+
+def scaling_study(
+    windows: LogWindows,
+    jitter: Jitter,
+    config: models.RegressorConfig,
+    settings: TrainSettings,
+    seeds: Sequence[int],
+    target: str,
+    fractions: Sequence[float],
+    views: dict[str, evaluation.TestView],
+    full_runs: SeedRuns | None = None,
+    full_scaler: WindowScaler | None = None,
+) -> pd.DataFrame:
+    """Test scores on every view against the share of training logs (same architecture, target,
+    validation and settings; its own scaler per subset): one row per (fraction, seed, view).
+    At fraction 1 the final runs (``full_runs`` with ``full_scaler``) are reused if given."""
+    data = targets.as_target(windows.data, target)
+    rows = []
+    for fraction in fractions:
+        for seed in seeds:
+            if fraction == 1.0 and full_runs is not None and full_scaler is not None:
+                ids = list(windows.split["train"])
+                model = next(r.model for r in full_runs.runs if r.seed == seed)
+                scaler = full_scaler
+            else:
+                ids = protocols.training_subset(windows.split["train"], fraction, seed)
+                print(f"-- scaling: {len(ids)} training logs ({fraction:g}), seed {seed}")
+                splits = windows.scaled(jitter, data=data, train_ids=ids)
+                training.seed_everything(seed)
+                built = targets.model_config(config, target)
+                model = models.PayloadRegressor(built, splits.n_features, splits.train.length)
+                settings.fit(model, splits.train, splits.val, seed)
+                scaler = splits.scaler
+            estimate = evaluation.deep_estimator(model, scaler, target, settings.device)
+            for name, view in views.items():
+                s = evaluation.score_view(view, estimate(view.data))
+                rows.append(
+                    {
+                        "fraction": float(fraction),
+                        "hours": protocols.logs_hours(windows.logs, ids),
+                        "logs": len(ids),
+                        "seed": int(seed),
+                        "view": name,
+                        "mae_kg": float(s["mae_kg"]),
+                        "rer1_pct": float(s["rer1_pct"]),
+                    }
+                )
+    return pd.DataFrame(rows)
 
 
 def table_4_2(specific: dict[str, float], mechanical: dict[str, float] | None) -> pd.DataFrame:

@@ -18,7 +18,17 @@ import numpy as np
 import pandas as pd
 from scipy.stats import spearmanr
 
-from lib import datasets, metrics, models, thesis, training, verdicts
+from lib import (
+    datasets,
+    evaluation,
+    metrics,
+    models,
+    protocols,
+    targets,
+    thesis,
+    training,
+    verdicts,
+)
 from lib.datasets import SequenceData, WindowScaler
 from lib.protocols import Jitter, LogWindows, ScaledSplits, TrainSettings
 
@@ -122,6 +132,7 @@ class FineTuning:
     scratch_lr: float
     settings: TrainSettings  # epochs, patience, ...; lr: the fine-tuning learning rate
     jitter: Jitter  # its seed is the stage seed, also that of the payload draws
+    learning_target: str = "absolute"  # lib.targets, the general model's
 
     def prepared(
         self, train_ids: Sequence[str], own_scaler: bool, fraction: float = 1.0, sub_seed: int = 0
@@ -129,7 +140,10 @@ class FineTuning:
         """Train/val/test for one run: the general scaler, or one fitted on ``train_ids``;
         ``fraction`` < 1 keeps that share of the training windows (seeded by ``sub_seed``)."""
         scaler = None if own_scaler else self.general_scaler
-        splits = self.target.scaled(self.jitter, scaler=scaler, train_ids=list(train_ids))
+        data = targets.as_target(self.target.data, self.learning_target)
+        splits = self.target.scaled(
+            self.jitter, scaler=scaler, train_ids=list(train_ids), data=data
+        )
         if fraction < 1.0:
             splits.train = datasets.subsample_windows(splits.train, fraction, sub_seed)
         return splits
@@ -146,13 +160,14 @@ class FineTuning:
             model = models.fine_tune_copy(self.general, variant, seed)
             settings = self.settings
         result = settings.fit(model, splits.train, splits.val, seed)
-        pred = training.predict_kg(model, splits.test, device=settings.device)
+        # scores of the payload: what the learning target left out, added back to both
+        offset = targets.offset_kg(self.target.raw("test"), self.learning_target)
+        pred = training.predict_kg(model, splits.test, device=settings.device) + offset
+        truth = splits.test.window_targets_kg() + offset
         scores = {
             "val_mae_kg": result.best_val_mae_kg,
             "train_windows": len(splits.train),
-            **metrics.regression_metrics(
-                splits.test.window_targets_kg(), pred, self.target.full_scale_kg
-            ),
+            **metrics.regression_metrics(truth, pred, self.target.full_scale_kg),
         }
         return RunOutcome(model, splits.test, pred, scores)
 
@@ -336,6 +351,44 @@ def sequence_curve(
                 outcome = tuning.run(v, splits, seed)
                 rows.append({"fraction": fraction, "variant": v, "seed": seed} | outcome.scores)
     return SequenceCurve(pd.DataFrame(rows), variant, n_payloads)
+
+
+# --------------------------------------------------------------------------- data scaling
+
+
+def finetune_scaling(
+    tuning: FineTuning,
+    variant: str,
+    fractions: Sequence[float],
+    seeds: Sequence[int],
+    views: dict[str, evaluation.TestView],
+) -> pd.DataFrame:
+    """Fine-tuning (``variant``, every payload of the chosen training logs) on a seeded share of
+    the target's training logs, scored on every test view: one row per (fraction, seed, view),
+    the same columns as ``lib.protocols.specific.scaling_study``."""
+    rows = []
+    for fraction in fractions:
+        for seed in seeds:
+            ids = protocols.training_subset(tuning.target.split["train"], fraction, seed)
+            outcome = tuning.run(variant, tuning.prepared(ids, own_scaler=False), seed)
+            estimate = evaluation.deep_estimator(
+                outcome.model, tuning.general_scaler, tuning.learning_target, tuning.settings.device
+            )
+            for name, view in views.items():
+                s = evaluation.score_view(view, estimate(view.data))
+                rows.append(
+                    {
+                        "fraction": float(fraction),
+                        "hours": protocols.logs_hours(tuning.target.logs, ids),
+                        "logs": len(ids),
+                        "seed": int(seed),
+                        "view": name,
+                        "mae_kg": float(s["mae_kg"]),
+                        "rer1_pct": float(s["rer1_pct"]),
+                    }
+                )
+        print(f"scaling {fraction:g} of the training logs done", flush=True)
+    return pd.DataFrame(rows)
 
 
 # --------------------------------------------------------------------------- verdicts
