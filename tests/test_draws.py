@@ -99,3 +99,17 @@ def test_a_draw_folder_without_its_record_is_an_error(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="draw.json"):
         draws.load_draws(tmp_path)
     assert draws.load_draws(tmp_path / "nowhere") == {}
+
+
+def test_a_clean_draw_s_code_is_recomputed_from_its_commit(tmp_path: Path) -> None:
+    root = _project(tmp_path / "p")
+    commit = subprocess.run(
+        ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True
+    ).stdout.strip()
+    assert draws.commit_fingerprint(root, commit) == draws.code_fingerprint(root)
+    stale = {"commit": commit, "dirty": False, "code": "an older definition"}
+    assert draws.draw_code(root, stale) == draws.code_fingerprint(root)
+    assert draws.draw_code(root, {**stale, "dirty": True}) == "an older definition"
+    assert draws.draw_code(root, {**stale, "commit": "0" * 40}) == "an older definition"
+    (root / "src/lib/report.py").write_text("# the report stage's code\\n")
+    assert draws.code_fingerprint(root) == draws.commit_fingerprint(root, commit)  # not counted

@@ -19,7 +19,7 @@ from urllib.request import url2pathname
 import matplotlib.pyplot as plt
 import pytest
 
-from lib import report
+from lib import draws, report
 from lib.thesis import THESIS_FINDINGS, THESIS_TABLE_3_1, THESIS_TABLE_4_1
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -189,11 +189,13 @@ def _draw(study: Path, seed: int, verdict: str, code: str = "abc") -> None:
 
 
 def test_a_verdict_another_fleet_draw_contradicts_is_draw_dependent(study: Path) -> None:
-    _draw(study, 8, "not reproduced")
-    _draw(study, 9, "reproduced")
+    code = draws.code_fingerprint(study)
+    _draw(study, 8, "not reproduced", code)
+    _draw(study, 9, "reproduced", code)
+    _draw(study, 10, "not reproduced", "other code")  # listed, never compared
     _draw(study, 7, "not reproduced")  # this run's own seed (params.yaml): not another draw
     results = report.collect(study)
-    assert sorted(results.draws) == [8, 9]
+    assert sorted(results.draws) == [8, 9, 10]
     dependent = results.findings["mechanical_alone_unreliable"]
     assert dependent.this_draw == "reproduced"
     assert dependent.other_draws == ((8, "not reproduced"), (9, "reproduced"))
@@ -203,12 +205,12 @@ def test_a_verdict_another_fleet_draw_contradicts_is_draw_dependent(study: Path)
     assert agreed.verdict == report.DRAW_DEPENDENT  # judged here, not on the other draws
     untested = results.findings["tl_cnn_beats_cnn"]
     assert untested.verdict == "not tested"  # nowhere judged: the same on every draw
-    html = report.render_index(results, {**FACTS, "code": "abc"}, study / "reports" / "i.html")
+    html = report.render_index(results, {**FACTS, "code": code}, study / "reports" / "i.html")
     text = html.read_text()
     assert "draw-dependent" in text and "seed 8: not reproduced" in text
-    assert "seed 8 (same code); seed 9 (same code)" in text
-    assert report.draws_text(results.draws, "other") == (
-        "seed 8 (OTHER code, from f00); seed 9 (OTHER code, from f00)"
+    assert "seed 8 (same code); seed 9 (same code); seed 10 (OTHER code" in text
+    assert report.draws_text({10: results.draws[10]}, code) == (
+        "seed 10 (OTHER code or profile, from f00: not compared)"
     )
     assert report.draws_text({}, "abc").startswith("none")
 

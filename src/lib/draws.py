@@ -45,21 +45,63 @@ def _git(root: Path, *args: str) -> str:
     return done.stdout.strip() if done.returncode == 0 else ""
 
 
-def code_fingerprint(root: Path) -> str:
-    """SHA-256 of what makes the metrics: ``src/``, ``notebooks/``, ``dvc.yaml`` and
-    ``params.yaml`` with its seed blanked (so every draw of the same code shares it)."""
-    root = Path(root)
+REPORT_ONLY = ("src/lib/report.py", "src/lib/draws.py", "notebooks/08_report.ipynb")
+"""The report stage's own code: it does not make a draw's metrics, so it is not fingerprinted
+(a better report must not orphan the draws made before it)."""
+
+
+def _digest(files: Mapping[str, bytes], params_text: str) -> str:
     digest = hashlib.sha256()
-    files = sorted(
-        p
+    for name in sorted(files):
+        digest.update(name.encode() + b"\0" + files[name])
+    digest.update(_SEED_LINE.sub("seed:", params_text).encode())
+    return digest.hexdigest()
+
+
+def _fingerprinted(name: str) -> bool:
+    code = name.startswith(("src/", "notebooks/")) and name.endswith((".py", ".ipynb"))
+    return (code or name == "dvc.yaml") and name not in REPORT_ONLY
+
+
+def code_fingerprint(root: Path) -> str:
+    """SHA-256 of what makes a draw's metrics: ``src/`` and ``notebooks/`` (but the report
+    stage's ``REPORT_ONLY``), ``dvc.yaml`` and ``params.yaml`` with its seed blanked, so every
+    draw of the same code and profile shares it."""
+    root = Path(root)
+    names = [
+        p.relative_to(root).as_posix()
         for d in ("src", "notebooks")
         for p in (root / d).rglob("*")
-        if p.is_file() and p.suffix in (".py", ".ipynb")
-    )
-    for path in [*files, root / "dvc.yaml"]:
-        digest.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes())
-    digest.update(_SEED_LINE.sub("seed:", (root / "params.yaml").read_text()).encode())
-    return digest.hexdigest()
+        if p.is_file()
+    ]
+    files = {n: (root / n).read_bytes() for n in [*names, "dvc.yaml"] if _fingerprinted(n)}
+    return _digest(files, (root / "params.yaml").read_text())
+
+
+def commit_fingerprint(root: Path, commit: str) -> str | None:
+    """``code_fingerprint`` of a commit's tree (None when git cannot read it)."""
+    listed = _git(root, "ls-tree", "-r", "--name-only", commit)
+    if not listed:
+        return None
+    files = {}
+    for name in [*filter(_fingerprinted, listed.splitlines()), "params.yaml"]:
+        done = subprocess.run(
+            ["git", "show", f"{commit}:{name}"], cwd=root, capture_output=True, check=False
+        )
+        if done.returncode != 0:
+            return None
+        files[name] = done.stdout
+    params = files.pop("params.yaml").decode()
+    return _digest(files, params)
+
+
+def draw_code(root: Path, record: Mapping[str, Any]) -> str | None:
+    """The fingerprint of a draw's code: recomputed from its commit when it was made from a
+    clean tree (so the definition may evolve), else the one it recorded."""
+    commit = record.get("commit")
+    if commit and not record.get("dirty"):
+        return commit_fingerprint(root, str(commit)) or record.get("code")
+    return record.get("code")
 
 
 def source_state(root: Path) -> dict[str, Any]:

@@ -249,8 +249,17 @@ def collect(root: Path) -> StudyResults:
         load_params(Path(root)).get("seed") if (Path(root) / "params.yaml").is_file() else None
     )
     other = {seed: d for seed, d in other.items() if seed != own_seed}
-    results.draws = {seed: d["draw"] for seed, d in other.items()}
-    by_draw = {seed: draws.verdicts_of(d["metrics"]) for seed, d in other.items()}
+    # each draw's code fingerprint, recomputed from its commit where it can be
+    results.draws = {
+        seed: {**d["draw"], "code": draws.draw_code(root, d["draw"])} for seed, d in other.items()
+    }
+    code = draws.code_fingerprint(root) if (Path(root) / "params.yaml").is_file() else None
+    # only a draw of this very code and profile can contradict this run's verdicts
+    by_draw = {
+        seed: draws.verdicts_of(d["metrics"])
+        for seed, d in other.items()
+        if results.draws[seed]["code"] == code
+    }
     results.findings = {
         f.id: FindingResult(
             f,
@@ -546,7 +555,8 @@ def draws_text(records: Mapping[int, Mapping[str, Any]], code: str | None) -> st
     for seed, record in sorted(records.items()):
         same = code is not None and record.get("code") == code
         source = str(record.get("commit") or "unknown commit")[:12]
-        parts.append(f"seed {seed} ({'same code' if same else f'OTHER code, from {source}'})")
+        note = "same code" if same else f"OTHER code or profile, from {source}: not compared"
+        parts.append(f"seed {seed} ({note})")
     return "; ".join(parts)
 
 
