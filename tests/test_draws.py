@@ -69,6 +69,7 @@ def test_run_draw_keeps_the_copy_s_metrics_and_records_the_code(
     def fake_run(cmd, cwd=None, **kwargs):  # `dvc repro` writes one stage's metrics
         if cmd[1:3] == ["-m", "dvc"]:
             seen["params"] = (Path(cwd) / "params.yaml").read_text()
+            (root / "src/lib/a.py").write_text("X = 3\n")  # edited while the draw runs
             metrics = Path(cwd) / paths.METRICS
             metrics.mkdir(parents=True, exist_ok=True)
             finding = {"f": {"verdict": "reproduced", "evidence": "e"}}
@@ -77,11 +78,13 @@ def test_run_draw_keeps_the_copy_s_metrics_and_records_the_code(
         return real_run(cmd, cwd=cwd, **kwargs)
 
     monkeypatch.setattr(subprocess, "run", fake_run)
+    before = draws.code_fingerprint(root)
     out = draws.run_draw(root, 5, workdir=tmp_path)
     assert "seed: 5" in seen["params"]
     assert out == draws.draw_dir(root, 5) and (out / "mechanical.json").is_file()
     record = json.loads((out / draws.DRAW_FILE).read_text())
-    assert record["seed"] == 5 and record["code"] == draws.code_fingerprint(root)
+    assert record["seed"] == 5 and record["code"] == before  # the code the draw ran
+    assert record["code"] != draws.code_fingerprint(root)
     loaded = draws.load_draws(root)
     assert list(loaded) == [5]
     assert draws.verdicts_of(loaded[5]["metrics"]) == {"f": {"mechanical": "reproduced"}}

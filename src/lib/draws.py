@@ -153,7 +153,7 @@ def run_draw(root: Path, seed: int, workdir: Path | None = None) -> Path:
     params = (root / "params.yaml").read_text()
     if not params.lstrip().startswith("# Default profile"):
         raise ValueError("params.yaml holds another profile; `git checkout params.yaml` first")
-    started = time.time()
+    started, source = time.time(), source_state(root)  # the code as copied, not as it ends
     with tempfile.TemporaryDirectory(dir=workdir) as scratch:
         repo = copy_project(root, Path(scratch) / "repo")
         (repo / "params.yaml").write_text(with_seed(params, seed))
@@ -167,7 +167,7 @@ def run_draw(root: Path, seed: int, workdir: Path | None = None) -> Path:
         out.mkdir(parents=True)
         for metrics in sorted((repo / paths.METRICS).glob("*.json")):
             shutil.copy2(metrics, out / metrics.name)
-    record = {"seed": int(seed), **source_state(root), "wall_s": round(time.time() - started)}
+    record = {"seed": int(seed), **source, "wall_s": round(time.time() - started)}
     (out / DRAW_FILE).write_text(json.dumps(record, indent=2) + "\n")
     print(f"draw seed {seed}: metrics in {out}", flush=True)
     return out
