@@ -19,6 +19,7 @@ stages:
       - src/lib/sim/dynamics.py
       - src/lib/sim/encoding.py
       - src/lib/sim/fleet.py
+      - src/lib/sim/friction.py
       - src/lib/sim/inputs.py
       - src/lib/sim/operator.py
       - src/lib/sim/planning.py
@@ -170,6 +171,7 @@ stages:
       - src/lib/headlines.py
       - src/lib/manifest.py
       - src/lib/mechanics.py
+      - src/lib/mechanics_v2.py
       - src/lib/metrics.py
       - src/lib/paths.py
       - src/lib/splits.py

@@ -85,7 +85,7 @@ mechanical: # thesis 3.1 torque-balance model, calibrated per machine from its o
   machine: L120H # Table 4.1 is reported for this machine; every machine gets the feature
   estimates_dir: data/mechanical # per-log estimates (the deep models' mechanical feature) + calibration.json
   stop_margin_deg: 5.0 # samples within this of the lower end stop are not weighed
-  fixed: {area_ratio: 0.5} # rod/head area ratio held (rod ~0.7 x bore): unidentifiable with a vented rod side
+  fixed: {} # held parameters; the rod/head area ratio is fitted: the calibration's lowering holds keep rod pressure
   n_starts: 8 # Levenberg-Marquardt starts
   # Kalman filter (thesis 3.5.4): payload as a random walk, R from the calibration residual.
   # The payload is constant between loading and dumping: 0.5 % FS/sqrt(s) lets the filter move
@@ -94,6 +94,14 @@ mechanical: # thesis 3.1 torque-balance model, calibrated per machine from its o
   process_fraction_per_sqrt_s: 0.005
   min_measurement_fraction: 0.005 # measurement std floor, of full scale
   gate_sigma: 3.0
+  # Version 2 (issue 21, lib.mechanics_v2): the same balance plus direction-dependent seal/pin
+  # friction with a memory of the last motion at rest, and the hose loss with flow; fitted on
+  # the sessions' raise, hold and lowering samples. Validation MAE picks v1 or v2 per machine.
+  v2:
+    fixed: {pin_friction_fraction: 0.0} # pins ~collinear with seal c
+    rest_band_deg_s: 1.0 # |boom rate| below this (0.25 s trailing mean) is rest
+    smoothing_s: 0.25
+    balance_directions: false # equal fit weight for raise/hold/lower samples (tried: worse val MAE)
 
 specific: # thesis 3.2: deep model for one machine, architecture search + final training
   machine: L120H

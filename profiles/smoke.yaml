@@ -1,7 +1,7 @@
 # Smoke profile: every stage end to end in a few minutes (tests and CI use it).
 simulate:
-  hours_per_machine: 0.07 # >= 3 regular logs per machine: a val log each for the general model
-  hours_overrides: {L120H: 0.1}
+  hours_per_machine: 0.1 # >= 3 regular logs per machine besides two ~70 s calibration sessions: a val log each
+  hours_overrides: {L120H: 0.12} # room for the two ~70 s calibration sessions and a held-out loading
   session_s: [40.0, 60.0]
   n_payloads: 3
   n_payloads_overrides: {L120H: 3}

@@ -99,7 +99,9 @@ def test_headline_of_the_committed_results_is_numbers_only(stage: str) -> None:
     top = headlines.headline(stage, json.loads(path.read_text()))
     leaves = list(_leaves(top))
     assert leaves, f"{stage}: empty headline"
-    assert len(leaves) <= 30, f"{stage}: {len(leaves)} numbers are no headline"
+    # 40: simulate's headline holds four per-machine physics checks (travel, raise time, hold
+    # hysteresis, suspension cycles) of the eight machines
+    assert len(leaves) <= 40, f"{stage}: {len(leaves)} numbers are no headline"
     assert all(isinstance(v, int | float) and not isinstance(v, bool) for v in leaves)
 
 

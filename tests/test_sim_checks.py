@@ -84,7 +84,7 @@ def test_bss_response_rings_at_about_a_second_and_friction_damps_it(l60h) -> Non
     (response,) = checks.bss_responses([l60h], [l60h.rated_payload_kg])
     assert 0.8 < response.period_s < 2.5
     assert 0.0 < response.amplitude_deg <= response.amplitude_frictionless_deg
-    assert response.cycles_with_friction >= 0
+    assert response.cycles_with_friction >= 2  # physics.md: several visible cycles
 
 
 def test_energy_balance_closes_without_losses(l60h) -> None:
@@ -100,6 +100,9 @@ def fake_results(names: list[str]) -> dict[str, dict]:
         "bss_cycles_with_friction": {n: int(v) for n, v in values.items()},
         "bss_amplitude_deg": {n: {"friction": v, "frictionless": v + 1} for n, v in values.items()},
         "raise_time_s": {n: 4.0 + v for n, v in values.items()},
+        "lowering_time_s": {n: {"empty": 3.0 + v, "rated": 2.5 + v} for n, v in values.items()},
+        "hold_hysteresis_pct": {n: 2.0 + v for n, v in values.items()},
+        "hold_hysteresis_brisk_pct": {n: 0.5 * v for n, v in values.items()},
         "driving_ripple_pct": {n: {"bss_on": v, "bss_off": 10 * v} for n, v in values.items()},
     }
 
@@ -117,6 +120,8 @@ def test_validation_table_and_findings() -> None:
     assert found["machine_raise_time_s"] == 7.0 and not found["machine_raise_inside"]
     assert found["reference_raise_time_s"] == checks.PHYSICS_MD_RAISE_TIME_S
     assert checks.findings(table.drop(index="L120H"))["machine_raise_time_s"] == 5.0  # first row
+    assert found["lowering_rated_s"] == (3.5, 5.5) and found["hysteresis_pct"] == (3.0, 5.0)
+    assert found["reference_hysteresis_pct"] == checks.PHYSICS_MD_HYSTERESIS_PCT
     full_dev = 100 * (table["full MPa"] / table["full MPa (physics.md)"] - 1)
     assert found["full_deviation_pct"] == (full_dev.min(), full_dev.max())
 
@@ -137,3 +142,14 @@ def test_energy_residuals_spread_over_the_machines(monkeypatch) -> None:
     table = checks.energy_table(energy)
     assert isinstance(table, pd.DataFrame)
     assert table.loc["L180H", "with_losses"] == "0.200 %"
+
+
+def test_visible_cycles_count_lobes_above_the_threshold() -> None:
+    t = np.arange(0, 10, 0.01)
+    ringing = np.radians(1.0) * np.exp(-t / 2.0) * np.sin(2 * np.pi * t / 1.5)
+    # lobe peaks ~ exp(-(0.375 + 0.75 k) / 2) deg: 0.83, 0.57, 0.39, 0.27, 0.19, 0.13, 0.09 ...
+    assert checks.visible_cycles(ringing) == 3  # six lobes of at least 0.1 deg
+    assert checks.visible_cycles(np.zeros_like(t)) == 0
+    stuck = np.where(t < 2.0, np.radians(1.0) * np.sin(2 * np.pi * t / 1.5), np.radians(0.3))
+    # about its final (held) angle: lobes of 0.3, 0.7, 1.3 and 0.57 deg, then none
+    assert checks.visible_cycles(stuck) == 2

@@ -173,12 +173,8 @@ def _raise_times_s(machines, step_hz: float = 1000.0) -> list[float]:
 
 
 def test_raise_time_matches_swept_volume() -> None:
-    """Full raise at high idle, loaded: pressure-compensated flow -> swept volume / pump flow.
-
-    The physics-consistency property is asserted for every machine. physics.md's 5-6.5 s is
-    printed for comparison, not asserted: the fleet's L120H (2 x 160 mm x 0.78 m stroke at
-    255 L/min) needs ~7.4 s, a disagreement the notebook reports.
-    """
+    """Full raise at high idle, loaded: pressure-compensated flow -> swept volume / pump flow,
+    and (with the fleet's travel and pump sizing) inside physics.md's 5-6.5 s."""
     machines = [get_machine(n) for n in FLEET]
     for m, t_raise in zip(machines, _raise_times_s(machines), strict=True):
         swept = m.n_lift_cylinders * m.lift_head_area_m2 * m.lift_stroke_m
@@ -189,6 +185,7 @@ def test_raise_time_matches_swept_volume() -> None:
             f"({in_range} physics.md's 5-6.5 s)"
         )
         assert t_raise == pytest.approx(expected, rel=0.05), m.name
+        assert 5.0 <= t_raise <= 6.5, m.name
 
 
 def test_hose_loss_matches_physics_md() -> None:
@@ -199,6 +196,9 @@ def test_hose_loss_matches_physics_md() -> None:
     assert warm[1] == pytest.approx(-warm[0])
     cold = hose_loss_pa(np.array([q]), 12.0, 3.0, 0.0254)[0]  # VG46 at ~12 degC: ~220 cSt
     assert cold - 2e5 == pytest.approx(1.2e5, rel=0.3)
+    # fittings sized with the hose: twice the bore at four times the flow, the same velocity
+    fit = hose_loss_pa(np.array([q]), 50.0, 1e-9, 0.0254)[0]
+    assert hose_loss_pa(np.array([4 * q]), 50.0, 1e-9, 0.0508)[0] == pytest.approx(fit, rel=1e-3)
 
 
 def test_determinism_and_vectorisation(l120h) -> None:

@@ -150,14 +150,25 @@ def test_calibration_matches_its_spec() -> None:
         assert not x.road_front_m.any() and not x.bucket_tilt_rad.any()
         assert np.ptp(x.engine_speed_rpm) == 0.0
         assert x.engine_speed_rpm[0] == sc.calibration_rpm(m)
-        assert x.lift_command.max() == pytest.approx(sc.CALIBRATION_LEVER)  # slow, steady
+        # working speed, steady: every pulse plateaus at the calibration lever
+        assert x.lift_command.max() == pytest.approx(sc.CALIBRATION_LEVER[0])
+        assert x.lift_command.min() == pytest.approx(-sc.CALIBRATION_LEVER[0])
         assert x.initial_boom_angle_rad is None  # from the lower stop
-        peak = max(s["boom_fraction_end"] for s in r.extra["schedule"])
-        assert peak == pytest.approx(sc.CALIBRATION_TARGET_FRACTION)  # near full height
-        holds = [s for s in r.extra["schedule"] if s["kind"] == "hold"]
-        assert holds[0]["end_s"] - holds[0]["start_s"] == pytest.approx(sc.CALIBRATION_HOLD_S)
+        schedule = r.extra["schedule"]
+        moves = [s for s in schedule if s["kind"] in ("raise", "lower")]
+        visited = [s["boom_fraction_end"] for s in moves]
+        assert visited == pytest.approx([*sc.CALIBRATION_TARGETS, 0.0])
+        assert max(visited) == pytest.approx(0.92)  # a full raise through the weighing range
+        # every hold height is reached once lowering and once raising
+        heights = [f for f in sc.CALIBRATION_TARGETS[1:] if f > 0]
+        for f in set(heights):
+            arrivals = {s["kind"] for s in moves if s["boom_fraction_end"] == pytest.approx(f)}
+            assert arrivals == {"raise", "lower"}, f
+        holds = [s for s in schedule if s["kind"] == "hold"]
+        assert all(h["end_s"] - h["start_s"] == pytest.approx(sc.CALIBRATION_HOLD_S) for h in holds)
+        assert all(s["closed_loop"] for s in moves[:-1])  # aimed at; the last one onto the stop
+        assert np.isfinite(x.lever_target_rad).any()
         check_invariants(r, m, "calibration")
-    np.testing.assert_array_equal(empty.inputs.lift_command, loaded.inputs.lift_command)
     padded = sc.calibration(m, 0.0, 90.0)
     assert padded.inputs.duration_s == pytest.approx(90.0)
 

@@ -112,6 +112,32 @@ def test_states_reproducible_per_seed_and_differ_between_seeds() -> None:
         np.testing.assert_array_equal(x.t_tx_s, y.t_tx_s)
 
 
+def test_an_installation_seed_keeps_the_installed_sensor_across_sessions() -> None:
+    """The same machine's sessions share their sensors' offsets, gains, non-linearity,
+    hysteresis, drift coefficient and IMU mounting; turn-on biases and clocks stay per session."""
+    s = suite()
+    one, two = s.draw_states(1, installation_seed=42), s.draw_states(2, installation_seed=42)
+    other = s.draw_states(2, installation_seed=43)
+    for name in (*sens.IMUS, *sens.PRESSURES):
+        fields = sens.INSTALLATION_FIELDS[type(one[name])]
+        for f in fields:
+            assert getattr(one[name], f) == getattr(two[name], f), (name, f)
+            assert getattr(two[name], f) != getattr(other[name], f), (name, f)
+        assert one[name].clock != two[name].clock
+    assert one[sens.BODY_IMU].gyro_bias_rad_s != two[sens.BODY_IMU].gyro_bias_rad_s
+    assert s.draw_states(2) != two  # without it every session has its own sensors
+    held = held_truth(5.0)
+
+    def static_kpa(seed: int, installation: int | None) -> float:
+        out = s.simulate(held, seed, installation_seed=installation)
+        return float(np.mean(out.stream(sens.HEAD_PRESSURE, sens.HYDP).signals["Pressure"]))
+
+    shared = np.std([static_kpa(k, 42) for k in range(8)])
+    own = np.std([static_kpa(k, None) for k in range(8)])
+    # same transducer: sessions differ only by repeatability and temperature (kPa)
+    assert shared < 0.5 * own, (shared, own)
+
+
 def test_mount_bias_range_and_session_offset() -> None:
     s = suite(quiet_imu(mount_bias_deg=(0.05, 0.2)))
     for seed in range(20):

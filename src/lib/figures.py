@@ -564,6 +564,53 @@ def static_head_pressure(table: pd.DataFrame) -> plt.Figure:
     return fig
 
 
+def hold_hysteresis(
+    traces: Mapping[str, pd.DataFrame],
+    windows: Mapping[str, tuple[float, float]],
+    table: pd.DataFrame,
+    band_pct: tuple[float, float],
+    machine: str,
+) -> plt.Figure:
+    """Left: one machine's net cylinder force over its static value while it approaches and
+    holds a level boom, arriving raising or lowering, slowly and briskly (``traces``: "<approach>,
+    arrived <direction>" -> t_s, residual_pct; the read windows shaded); right: every machine's
+    hold hysteresis for both approaches (``table`` columns "hold hysteresis %" and "... brisk %")
+    against the reference band."""
+    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(12, 3.4), gridspec_kw={"width_ratios": [3, 2]})
+    styles = {"raising": "-", "lowering": "--"}
+    colors = {"slow": "C0", "brisk": "C3"}
+    for key, trace in traces.items():
+        approach, direction = key.split(", arrived ")
+        ax0.plot(
+            trace.t_s,
+            trace.residual_pct,
+            styles[direction],
+            color=colors[approach],
+            lw=0.9,
+            label=key,
+        )
+    for approach, (t0, t1) in windows.items():
+        ax0.axvspan(t0, t1, color=colors[approach], alpha=0.08)
+    ax0.axhline(0.0, color="k", lw=0.5)
+    ax0.set_ylim(-6, 6)
+    ax0.set_xlabel("s")
+    ax0.set_ylabel("net force - static, % of static")
+    ax0.set_title(
+        f"{machine}: holds reached raising and lowering (read in the shaded window)", fontsize=10
+    )
+    ax0.legend(fontsize=7, ncol=2)
+    x = np.arange(len(table))
+    ax1.bar(x - 0.2, table["hold hysteresis %"], 0.4, label="slow approach", color="C0")
+    ax1.bar(x + 0.2, table["hold hysteresis brisk %"], 0.4, label="brisk approach", color="C3")
+    ax1.axhspan(*band_pct, color="0.85", zorder=0, label="reference band")
+    ax1.set_xticks(x, table.index, fontsize=8)
+    ax1.set_ylabel("hold hysteresis, %")
+    ax1.set_title("hold hysteresis per machine, rated payload", fontsize=10)
+    ax1.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
 def errors_and_trace_figure(
     errors_kg: np.ndarray,
     trace: Trace,

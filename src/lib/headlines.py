@@ -33,7 +33,16 @@ _BOTH_VIEWS_AND_BASELINES = (
 )
 
 HEADLINES: dict[str, tuple[str, ...]] = {
-    "simulate": ("logs", "hours", "frames", "raise_time_s.*", "bss_period_s.*"),
+    "simulate": (
+        "logs",
+        "hours",
+        "frames",
+        "planned_vs_delivered_travel.*",
+        "raise_time_s.*",
+        "hold_hysteresis_pct.*",
+        "bss_cycles_with_friction.*",
+        "lowering_time_span_s.*",
+    ),
     "decode": (
         "logs",
         "hours",
@@ -57,6 +66,8 @@ HEADLINES: dict[str, tuple[str, ...]] = {
         "weighable_pct_mean",
         "n",
         "fleet.*.mae_kg",
+        "per_lift_within_1pct_fs_pct",
+        *(f"v2.{m}" for m in (*_ERRORS, "median_error_kg", "per_lift_within_1pct_fs_pct")),
     ),
     "specific": (*_BOTH_VIEWS_AND_BASELINES, "n_trials"),
     "transfer": (

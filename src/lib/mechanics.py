@@ -663,17 +663,20 @@ def write_estimates(out_dir: Path, log_id: str, estimates: pd.DataFrame) -> Path
     return path
 
 
-def load_feature(estimates_dir: Path, log_ids: Sequence[str]) -> dict[str, dict[str, np.ndarray]]:
-    """The mechanical feature per log, in ``lib.datasets.build_sequences``'s ``extra_features``
-    form; a missing log is an error naming it (run the mechanical stage over every log)."""
+def load_feature(
+    estimates_dir: Path, log_ids: Sequence[str], columns: Sequence[str] = (FEATURE_NAME,)
+) -> dict[str, dict[str, np.ndarray]]:
+    """The mechanical feature (or other estimate ``columns``) per log, in
+    ``lib.datasets.build_sequences``'s ``extra_features`` form; a missing log is an error
+    naming it (run the mechanical stage over every log)."""
     estimates_dir = Path(estimates_dir)
     out: dict[str, dict[str, np.ndarray]] = {}
     missing = [lid for lid in log_ids if not (estimates_dir / f"{lid}.parquet").exists()]
     if missing:
         raise ValueError(f"{estimates_dir}: no mechanical estimate for log(s) {missing[:10]}")
     for lid in log_ids:
-        table = pd.read_parquet(estimates_dir / f"{lid}.parquet", columns=[FEATURE_NAME])
-        out[str(lid)] = {FEATURE_NAME: table[FEATURE_NAME].to_numpy(np.float64)}
+        table = pd.read_parquet(estimates_dir / f"{lid}.parquet", columns=list(columns))
+        out[str(lid)] = {c: table[c].to_numpy(np.float64) for c in columns}
     return out
 
 
@@ -836,47 +839,61 @@ class EstimateWindows:
     seed: int  # of the log split
     policy: SplitPolicy = SplitPolicy()
 
-    def of_logs(self, logs: pd.DataFrame) -> pd.DataFrame:
-        """One row per window of ``logs``: its log's columns, the filtered estimate at its last
-        sample (``estimate_kg``) and ``error_kg`` = estimate - weighbridge."""
+    def of_logs(self, logs: pd.DataFrame, columns: Sequence[str] = (FEATURE_NAME,)) -> pd.DataFrame:
+        """One row per window of ``logs``: its log's columns and the estimate ``columns`` at its
+        last sample; the first as ``estimate_kg`` with ``error_kg`` = estimate - weighbridge,
+        and every one under its own name too (same windows: the estimates are finite)."""
         data = build_sequences(
             logs,
             self.decoded_dir,
             self.features,
             length=self.length,
             stride=self.stride,
-            extra_features=load_feature(self.estimates_dir, logs.log_id.tolist()),
+            extra_features=load_feature(self.estimates_dir, logs.log_id.tolist(), columns),
         )
         last = data.starts + data.length - 1
-        col = data.feature_names.index(FEATURE_NAME)
-        columns = ["log_id", "machine", "scenario", "weighbridge_payload_kg", "full_scale_load_kg"]
-        return data.window_logs()[columns].assign(
-            estimate_kg=data.features[last, col].astype(float),
+        values = {
+            c: data.features[last, data.feature_names.index(c)].astype(float) for c in columns
+        }
+        keep = ["log_id", "machine", "scenario", "weighbridge_payload_kg", "full_scale_load_kg"]
+        return data.window_logs()[keep].assign(
+            estimate_kg=values[columns[0]],
             error_kg=lambda t: t.estimate_kg - t.weighbridge_payload_kg,
+            **{c: v for c, v in values.items() if c not in ("estimate_kg", "error_kg")},
         )
+
+    def split_logs(self, index: pd.DataFrame, machine: str, part: str) -> pd.DataFrame:
+        """The index rows of ``machine``'s logs in split ``part`` (``lib.splits.SPLITS``)."""
+        split = split_logs(index[index.machine == machine], self.policy, seed=self.seed)
+        return index[index.log_id.isin(split[part])]
 
     def test_logs(self, index: pd.DataFrame, machine: str) -> pd.DataFrame:
         """The index rows of ``machine``'s test logs (empty when its split has none)."""
-        split = split_logs(index[index.machine == machine], self.policy, seed=self.seed)
-        return index[index.log_id.isin(split["test"])]
+        return self.split_logs(index, machine, "test")
 
-    def of_test(self, index: pd.DataFrame, machine: str) -> pd.DataFrame:
+    def of_test(
+        self, index: pd.DataFrame, machine: str, columns: Sequence[str] = (FEATURE_NAME,)
+    ) -> pd.DataFrame:
         """``of_logs`` of ``machine``'s test logs."""
-        return self.of_logs(self.test_logs(index, machine))
+        return self.of_logs(self.test_logs(index, machine), columns)
 
 
 def fleet_metrics(
-    index: pd.DataFrame, machines: Sequence[str], windows: EstimateWindows
+    index: pd.DataFrame,
+    machines: Sequence[str],
+    windows: EstimateWindows,
+    column: str = FEATURE_NAME,
 ) -> tuple[pd.DataFrame, list[str]]:
     """``regression_metrics`` of each machine's test windows (its own calibration and full
-    scale), one row per machine; and the machines with no test log (not evaluated)."""
+    scale) for the estimate ``column``, one row per machine; and the machines with no test log
+    (not evaluated)."""
     rows, no_test = {}, []
     for name in machines:
         logs = windows.test_logs(index, name)
         if logs.empty:
             no_test.append(name)
             continue
-        t = windows.of_logs(logs)
+        t = windows.of_logs(logs, (column,))
         full_scale_kg = float(t.full_scale_load_kg.iloc[0])
         rows[name] = regression_metrics(t.weighbridge_payload_kg, t.estimate_kg, full_scale_kg)
     return pd.DataFrame.from_dict(rows, orient="index"), no_test  # counts stay integers

@@ -9,6 +9,7 @@ driving, and the energy balance of a lift. Nothing here feeds back into the simu
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -89,6 +90,137 @@ def raise_times_s(
     return np.asarray(result, dtype=float)
 
 
+def lowering_times_s(
+    machines: Sequence[Machine], payloads_kg: Sequence[float], duration_s: float = 10.0
+) -> np.ndarray:
+    """Full lowering at high idle and full lever from the upper stop: lever onset to 98 % of the
+    range travelled (the last 2 % above the lower stop, where the boom meets it, left out)."""
+    n = int(round(duration_s * FS_HZ))
+    t = np.arange(n) / FS_HZ
+    onset_s = 1.0
+    lever = -np.clip((t - onset_s) / 0.3, 0.0, 1.0)
+    inputs = [
+        constant_inputs(
+            m,
+            duration_s,
+            lift_command=lever,
+            payload_kg=float(p),
+            initial_boom_angle_rad=m.boom_angle_max_rad - 1e-3,
+        )
+        for m, p in zip(machines, payloads_kg, strict=True)
+    ]
+    result = []
+    for m, truth in zip(machines, _simulate(machines, inputs), strict=True):
+        target = m.boom_angle_min_rad + 0.02 * (m.boom_angle_max_rad - m.boom_angle_min_rad)
+        reached = np.flatnonzero(truth["boom_angle_rad"] <= target)
+        result.append(truth["t_s"][reached[0]] - onset_s if reached.size else float("nan"))
+    return np.asarray(result, dtype=float)
+
+
+# how the hold is approached: a calibration technician's slow approach (lever 0.2, 1 s hand
+# ramps) and an operator's everyday one (lever 0.5, 0.4 s ramps) [L]
+HYSTERESIS_SLOW = (0.2, 1.0)  # (lever, ramp s)
+HYSTERESIS_BRISK = (0.5, 0.4)
+HYSTERESIS_START_RAD = math.radians(15.0)  # the boom starts this far below / above the hold
+HYSTERESIS_READ_S = (1.0, 3.0)  # the hold is read this long after the lever is centred
+
+
+@dataclass(frozen=True)
+class HoldHysteresis:
+    """A hold reached raising and the same hold reached lowering (rated payload, level boom)."""
+
+    pct: float  # (arrived raising - arrived lowering) net force over the static, % of static
+    raising: pd.DataFrame  # t_s, boom angle deg, net cylinder force and its static value (kN)
+    lowering: pd.DataFrame
+    read_s: tuple[float, float]  # the window the holds were read in
+
+
+def hold_hysteresis(
+    machines: Sequence[Machine],
+    approach: tuple[float, float] = HYSTERESIS_SLOW,
+    friction_on: bool = True,
+) -> list[HoldHysteresis]:
+    """Hold the rated payload at level boom, once arriving from below and once from above, at
+    the ``approach``'s (lever, hand-ramp s) with the operator easing off on the target; compare
+    the net cylinder force n (p_h A_h - p_r A_r) over ``HYSTERESIS_READ_S`` after the lever is
+    centred, each against the frictionless static force at its own boom angle. Friction that
+    holds (the seals' breakaway band) makes the hold reached raising read higher (physics.md:
+    2-5 %); the machine rocking on its tyres after a brisk approach shakes part of it loose.
+    ``friction_on=False``: the same runs frictionless (the protocol's own offset, ~0)."""
+    lever, ramp_s = approach
+    start_s = 1.0
+    # long enough for the slowest machine and direction (the loop ends the move on target)
+    areas = []
+    for m in machines:
+        rates = dynamics.lift_rates(m, m.rated_payload_kg)
+        half = HYSTERESIS_START_RAD / (m.boom_angle_max_rad - m.boom_angle_min_rad)
+        level = -m.boom_angle_min_rad / (m.boom_angle_max_rad - m.boom_angle_min_rad)
+        areas += [
+            rates.move_area_s(level - half, level, 1.0),
+            rates.move_area_s(level + half, level, 1.0),
+        ]
+    move_s = 2.0 * ramp_s + 1.3 * max(areas) / lever
+    duration_s = start_s + move_s + HYSTERESIS_READ_S[1] + 1.0
+    n = int(round(duration_s * FS_HZ))
+    t = np.arange(n) / FS_HZ
+    end_s = start_s + move_s
+    shape = np.clip(np.minimum(t - start_s, end_s - t) / ramp_s, 0.0, 1.0)
+    inputs, pairs = [], []
+    for m in machines:
+        for sign in (1.0, -1.0):
+            inputs.append(
+                constant_inputs(
+                    m,
+                    duration_s,
+                    lift_command=sign * lever * shape,
+                    payload_kg=m.rated_payload_kg,
+                    initial_boom_angle_rad=-sign * HYSTERESIS_START_RAD,
+                    lever_target_rad=np.zeros(n),
+                )
+            )
+            pairs.append(m)
+    options = None if friction_on else dynamics.SimulationOptions(friction=False)
+    truths = _simulate(pairs, inputs, options)
+    result = []
+    read = (end_s + HYSTERESIS_READ_S[0], end_s + HYSTERESIS_READ_S[1])
+    for k, m in enumerate(machines):
+        frames, residuals, statics = [], [], []
+        for truth in truths[2 * k : 2 * k + 2]:
+            angle = truth["boom_angle_rad"]
+            static = dynamics.static_cylinder_force_n(m, m.rated_payload_kg, angle)
+            frame = pd.DataFrame(
+                {
+                    "t_s": truth["t_s"],
+                    "boom_angle_deg": np.degrees(angle),
+                    "net_force_kn": truth["cylinder_force_n"] / 1e3,
+                    "static_force_kn": static / 1e3,
+                }
+            )
+            window = frame[(frame.t_s >= read[0]) & (frame.t_s <= read[1])]
+            residuals.append(float((window.net_force_kn - window.static_force_kn).mean()))
+            statics.append(float(window.static_force_kn.mean()))
+            frames.append(frame)
+        pct = 100.0 * (residuals[0] - residuals[1]) / float(np.mean(statics))
+        result.append(HoldHysteresis(pct, frames[0], frames[1], read))
+    return result
+
+
+def hysteresis_traces(machine: Machine) -> tuple[dict[str, pd.DataFrame], dict[str, tuple]]:
+    """The hold-hysteresis runs of one machine for a figure: per approach and arrival direction,
+    ``t_s`` and the net cylinder force's deviation from its static value in % (``residual_pct``),
+    keyed "<approach>, arrived <direction>"; and each approach's read window (s)."""
+    traces, windows = {}, {}
+    for label, approach in (("slow", HYSTERESIS_SLOW), ("brisk", HYSTERESIS_BRISK)):
+        (h,) = hold_hysteresis([machine], approach)
+        windows[label] = h.read_s
+        for direction, frame in (("raising", h.raising), ("lowering", h.lowering)):
+            residual = frame.net_force_kn - frame.static_force_kn
+            traces[f"{label}, arrived {direction}"] = pd.DataFrame(
+                {"t_s": frame.t_s, "residual_pct": 100 * residual / frame.static_force_kn}
+            )
+    return traces, windows
+
+
 def carry_angle_rad(machine: Machine) -> float:
     """Carry height: 15 % of the boom range above the lower stop."""
     return machine.boom_angle_min_rad + 0.15 * (
@@ -127,13 +259,35 @@ class BssResponse:
     """Free boom oscillation on the boom suspension after a bump under the front axle."""
 
     period_s: float  # natural period of the boom mode: free response, seal/pin friction off
-    cycles_with_friction: int  # full periods (< 3 s) that survive physics.md's friction
+    cycles_with_friction: int  # visible full cycles (BSS_VISIBLE_DEG) with physics.md's friction
     amplitude_deg: float  # half peak-to-peak boom angle after the bump, friction on
     amplitude_frictionless_deg: float
 
 
 BUMP_HEIGHT_M = 0.10  # a 10 cm stone/pothole edge, 0.3 s under the front tyres
+# a half-cycle is visible when it swings at least this far from the final angle: 10 x a J1939
+# inclinometer's resolution (0.01 deg, physics.md), ~1.5 % of static head pressure there
+BSS_VISIBLE_DEG = 0.1
 BUMP_AT_S = 3.0
+
+
+def visible_cycles(angle_rad: np.ndarray, threshold_deg: float = BSS_VISIBLE_DEG) -> int:
+    """Full cycles of an oscillation about its final value (mean of the last quarter) whose
+    half-cycles (lobes between zero crossings) swing at least ``threshold_deg``, counted from the
+    first such lobe; the next lobe that stays below ends the count (stuck seals, damped out)."""
+    x = np.degrees(np.asarray(angle_rad, float))
+    x = x - np.mean(x[-len(x) // 4 :])
+    sign = np.sign(x)
+    sign[sign == 0] = 1.0
+    edges = np.flatnonzero(np.diff(sign) != 0) + 1
+    peaks = [lobe.max() for lobe in np.split(np.abs(x), edges) if lobe.size]
+    first = next((i for i, p in enumerate(peaks) if p >= threshold_deg), len(peaks))
+    visible = 0
+    for peak in peaks[first:]:  # leading slivers (a record starting near a crossing) skipped
+        if peak < threshold_deg:
+            break
+        visible += 1
+    return visible // 2
 
 
 def bss_inputs(machine: Machine, payload_kg: float, duration_s: float = 12.0) -> SessionInputs:
@@ -160,12 +314,11 @@ def bss_responses(machines: Sequence[Machine], payloads_kg: Sequence[float]) -> 
     result = []
     for real, free in zip(with_friction, frictionless, strict=True):
         after = real["t_s"] > BUMP_AT_S + 0.3
-        periods = zero_crossing_periods_s(real["boom_angle_rad"][after], real["t_s"][after])
         free_periods = zero_crossing_periods_s(free["boom_angle_rad"][after], free["t_s"][after])
         result.append(
             BssResponse(
                 period_s=float(np.median(free_periods[:5])) if free_periods.size else float("nan"),
-                cycles_with_friction=int(np.sum(periods < 3.0)),
+                cycles_with_friction=visible_cycles(real["boom_angle_rad"][after]),
                 amplitude_deg=float(np.degrees(np.ptp(real["boom_angle_rad"][after])) / 2.0),
                 amplitude_frictionless_deg=float(
                     np.degrees(np.ptp(free["boom_angle_rad"][after])) / 2.0
@@ -238,6 +391,10 @@ def fleet_checks(names: Sequence[str]) -> dict[str, dict]:
     bss = bss_responses(machines, rated)
     ripple = driving_ripple_pct(machines, rated)
     raise_s = raise_times_s(machines, rated)
+    lower_empty = lowering_times_s(machines, [0.0] * len(machines))
+    lower_rated = lowering_times_s(machines, rated)
+    hysteresis = hold_hysteresis(machines, HYSTERESIS_SLOW)
+    brisk = hold_hysteresis(machines, HYSTERESIS_BRISK)
     return {
         "static_head_pressure_mpa": {
             m.name: {"empty": float(e), "full": float(f)}
@@ -252,6 +409,18 @@ def fleet_checks(names: Sequence[str]) -> dict[str, dict]:
             for m, b in zip(machines, bss, strict=True)
         },
         "raise_time_s": {m.name: float(r) for m, r in zip(machines, raise_s, strict=True)},
+        "lowering_time_s": {
+            m.name: {"empty": float(e), "rated": float(r)}
+            for m, e, r in zip(machines, lower_empty, lower_rated, strict=True)
+        },
+        "hold_hysteresis_pct": {m.name: h.pct for m, h in zip(machines, hysteresis, strict=True)},
+        "hold_hysteresis_brisk_pct": {m.name: h.pct for m, h in zip(machines, brisk, strict=True)},
+        "lowering_time_span_s": {
+            "empty_min": float(np.min(lower_empty)),
+            "empty_max": float(np.max(lower_empty)),
+            "rated_min": float(np.min(lower_rated)),
+            "rated_max": float(np.max(lower_rated)),
+        },
         "driving_ripple_pct": {m.name: r for m, r in zip(machines, ripple, strict=True)},
     }
 
@@ -259,6 +428,8 @@ def fleet_checks(names: Sequence[str]) -> dict[str, dict]:
 # physics.md's figures the checks are compared with (the reference, not our results)
 PHYSICS_MD_BSS_PERIOD_S = 1.25  # L120H-class; the thesis's ACF peak at lag 50 at 40 Hz
 PHYSICS_MD_RAISE_TIME_S = (5.0, 6.5)  # full raise, loaded, high idle [L/M]
+PHYSICS_MD_LOWERING_TIME_S = (2.5, 4.0)  # full lowering [L/M]
+PHYSICS_MD_HYSTERESIS_PCT = (2.0, 5.0)  # net raise/lower pressure hysteresis [L]
 PHYSICS_MD_DRIVING_RIPPLE_PCT = (10.0, 30.0)  # dp/p ~ vertical bucket accel / g, 1-3 m/s2 [L]
 
 
@@ -286,6 +457,10 @@ def validation_table(results: Mapping[str, dict], names: Sequence[str]) -> pd.Da
                     "frictionless"
                 ],
                 "raise time s": results["raise_time_s"][name],
+                "lowering empty s": results["lowering_time_s"][name]["empty"],
+                "lowering rated s": results["lowering_time_s"][name]["rated"],
+                "hold hysteresis %": results["hold_hysteresis_pct"][name],
+                "hold hysteresis brisk %": results["hold_hysteresis_brisk_pct"][name],
                 "ripple % BSS on": results["driving_ripple_pct"][name]["bss_on"],
                 "ripple % BSS off": results["driving_ripple_pct"][name]["bss_off"],
             }
@@ -315,12 +490,18 @@ def findings(validation: pd.DataFrame, machine: str = "L120H") -> dict[str, Any]
         "bump_frictionless_deg": _span(validation["bump response deg (no friction)"]),
         "cycles_with_friction": _span(validation["BSS cycles with friction"]),
         "raise_time_s": _span(validation["raise time s"]),
+        "lowering_empty_s": _span(validation["lowering empty s"]),
+        "lowering_rated_s": _span(validation["lowering rated s"]),
+        "hysteresis_pct": _span(validation["hold hysteresis %"]),
+        "hysteresis_brisk_pct": _span(validation["hold hysteresis brisk %"]),
         "ripple_bss_on_pct": _span(validation["ripple % BSS on"]),
         "ripple_bss_off_pct": _span(validation["ripple % BSS off"]),
         "machine_raise_time_s": float(row["raise time s"]),
         "machine_raise_inside": bool(raise_low <= row["raise time s"] <= raise_high),
         "reference_bss_period_s": PHYSICS_MD_BSS_PERIOD_S,
         "reference_raise_time_s": PHYSICS_MD_RAISE_TIME_S,
+        "reference_lowering_time_s": PHYSICS_MD_LOWERING_TIME_S,
+        "reference_hysteresis_pct": PHYSICS_MD_HYSTERESIS_PCT,
         "reference_ripple_pct": PHYSICS_MD_DRIVING_RIPPLE_PCT,
     }
 

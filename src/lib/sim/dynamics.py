@@ -44,7 +44,7 @@ Generalised forces in the angle coordinates (g = effective gravity (g_x, g_z) in
     Q_k  = -w_kz g_x + w_kx g_z - S a_b'^2 - I3 u''
 
 and in q: Q0 = Q_z + F_f + F_r, Q1 = Q_th + Q_b + Q_k + cos(theta)(x_f F_f + x_r F_r),
-Q2 = Q_b + G Q_k + r(beta) F_cyl - tau_pin. The load on the lift cylinders therefore follows
+Q2 = Q_b + G Q_k + r(beta) (F_cyl - F_friction). The load on the lift cylinders therefore follows
 from the virtual work at fixed tilt cylinder (the tilt linkage carries the G-part of the load
 moment), with gravity, angular-acceleration (mass-matrix coupling of boom, pitch and heave) and
 centripetal terms. F_f, F_r: tyre spring-dampers (no axle suspension), one-sided (lift-off).
@@ -54,16 +54,24 @@ Hydraulics: lumped nodes for the head side (both cylinders + hoses), the rod sid
 accumulator. dp/dt = (Q_in - dV/dt) / C(p) with C = V/B_mix(p, T) + V_hose/B_wall, where B_mix
 is oil with entrained air (stiffens with pressure). Load-sensing valve: raise = lift_command x
 pump flow (scaled by engine speed, pressure compensated), rod side metered out to tank; lower =
-head side metered out through an orifice (load-dependent speed), rod side refilled from a
-make-up supply; neutral = sealed (small leakage). Relief on both sides. BSS: nitrogen, p V^1.4
-= const, bottoms below the precharge; restrictor dp = k Q|Q| (regularised laminar near Q = 0);
-on engagement the accumulator is first charged to head pressure through a controlled
-equalising valve (EQUALISE_TIME_S), then connected; rod side vented to tank while engaged.
+head side metered out through an orifice (load-dependent speed) while the pump feeds the rod
+side through the pressure-compensated meter-in (power down; the faster of the two sets the
+speed, a check valve refills the rod side when the load overruns the pump); neutral = sealed
+(small leakage). The lever is the operator's: where a pulse aims at a boom angle
+(``SessionInputs.lever_target_rad``) the valve opening is scaled by a gate that closes linearly
+over the last APPROACH_BAND_RAD before it (the operator easing off on the target). Relief on
+both sides. BSS: nitrogen, p V^1.4 = const, bottoms below the precharge; restrictor
+dp = k Q|Q| (regularised laminar near Q = 0); on engagement the accumulator is first charged
+to head pressure through a controlled equalising valve (EQUALISE_TIME_S), then connected; rod
+side vented to tank while engaged.
 
-Friction: Stribeck seal friction per cylinder, F_c = F0 + c (p_h A_h + p_r A_r), breakaway
-1.3 F_c, Stribeck velocity 10 mm/s, viscous 5 kN s/m, smoothed with tanh (no stick state,
-hence no spurious chatter); pin friction ~1 % of the gravity moment per major pin. The hose
-between chamber and sensor loses dp(Q, T) (laminar/Blasius pipe flow + fittings), sign by flow.
+Friction (``lib.sim.friction``): seals (F_c = F0 + c (p_h A_h + p_r A_r) per cylinder) and pins
+(a share of the gravity moment) lumped at the piston, with a stick state: the elasto-plastic
+bristle of Dupont et al. (2002) holds the boom anywhere in the breakaway band at rest and gives
+the Stribeck curve in sliding; its elastic energy is stored (compliance), not dissipated. The
+force is evaluated at the old state and the bristle advanced with the new piston velocity. The
+hose between chamber and sensor loses dp(Q, T) (laminar/Blasius pipe flow + fittings), sign by
+flow.
 
 Outputs: angles relative to gravity add the terrain pitch; the body IMU sits at the chassis CoG
 and the boom IMU half way along pivot->pin; accelerations are kinematic (gravity excluded, the
@@ -99,6 +107,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lib.sim import friction as fr
 from lib.sim.fleet import Machine
 from lib.sim.inputs import ARRAY_FIELDS, SessionInputs
 
@@ -116,12 +125,27 @@ VG46_NU_100C_CST = 6.8  # ... and at 100 degC (Walther/ASTM D341 interpolation) 
 CHAMBER_DEAD_VOLUME_M3 = 0.3e-3  # per cylinder chamber at the end of stroke [L]
 FITTING_LOSS_PA = 2.0e5  # valves/fittings between chamber and sensor, 1-5 bar (physics.md)
 FITTING_LOSS_REF_FLOW_M3_S = 130.0e-3 / 60.0  # ... at the hose reference flow (physics.md)
+FITTING_LOSS_REF_DIAMETER_M = 0.0254  # ... in physics.md's 1-inch line; fittings are sized with
+# their hose, so the loss follows the flow velocity (the same at the larger machines' rates)
 # --- valve [L]: sized from physics.md's cycle figures, not tuned to any estimator
 ORIFICE_CD = 0.7
 ORIFICE_TRANSITION_PA = 1.0e5  # laminar regularisation of the sqrt law below ~1 bar
 ROD_METER_OUT_DP_PA = 5.0e5  # rod back-pressure at full raise flow [L]
-MAKEUP_PRESSURE_PA = 5.0e5  # rod-side refill (anti-cavitation) supply while lowering [L]
-LOWERING_TIME_RATED_S = 2.6  # full lowering with rated load; physics.md: lowering 2.5-4 s
+MAKEUP_PRESSURE_PA = 5.0e5  # rod-side make-up (anti-cavitation) check valve: boosted return [L]
+# lowering (physics.md: 2.5-4 s): the head side meters out to tank through the spool's orifice
+# (sized so that a full lowering by gravity with the rated load takes LOWERING_TIME_RATED_S),
+# while the pump feeds the rod side through the pressure-compensated meter-in (power-down,
+# sized so that an empty full lowering at high idle takes LOWERING_TIME_EMPTY_S): a light boom
+# is driven down at the meter-in's rate, a heavy one overruns it (the rod side then refills
+# through the make-up check valve) and falls at the meter-out's rate. Lowering time therefore
+# never grows with load: max(meter-in rate, gravity rate) [L, standard LS valve practice]
+LOWERING_TIME_RATED_S = 2.6
+LOWERING_TIME_EMPTY_S = 3.0
+# the meter-in's compensator limits the power-down pressure on the rod side: enough to drive an
+# empty boom down at LOWERING_TIME_EMPTY_S (~6-7 MPa), not to press the boom into its stop with
+# the full relief pressure when the operator holds the lever down on the stop [L]
+POWER_DOWN_PRESSURE_PA = 8.0e6
+POWER_DOWN_BAND_PA = 0.5e6  # the compensator closes over this last half MPa [L]
 LEAKAGE_CONDUCTANCE_M3_S_PA = 1.7e-14  # ~10 cm3/min at 100 bar through the closed spool [L]
 PISTON_LEAKAGE_M3_S_PA = 1.0e-14  # across the piston seal, head -> rod [L]
 RELIEF_OVERRIDE_PA_FRACTION = 0.05  # relief passes full pump flow at +5 % [L]
@@ -132,18 +156,7 @@ GAS_POLYTROPIC = 1.4  # physics.md: p V^n = const, n = 1.4 for oscillation
 EQUALISE_TIME_S = 1.0  # physics.md: engaging first equalises accumulator and head (~1 s)
 EQUALISE_TAU_S = 0.2  # charging valve time constant within that second [L]
 ACC_PORT_VOLUME_M3 = 0.3e-3  # oil in the accumulator port when the gas side bottoms [L]
-# --- friction (physics.md "Friction and line losses")
-SEAL_F0_N = 0.5e3  # pressure-independent Coulomb part per cylinder [L]
-SEAL_PRESSURE_COEFF = 0.01  # c ~ 1 % (physics.md: 0.5-1.5 %)
-SEAL_BREAKAWAY_RATIO = 1.3  # physics.md: 1.2-1.5
-SEAL_STRIBECK_VELOCITY_M_S = 0.010  # physics.md: 5-20 mm/s
-SEAL_VISCOUS_N_S_M = 5.0e3  # per cylinder, physics.md: 2-10 kN s/m
-SEAL_TANH_VELOCITY_M_S = 0.001  # smooth regularisation of sign(v) [numerical]
-PIN_FRICTION_FRACTION = 0.01  # per major pin, of the gravity moment (physics.md)
-# Effective number of major pins: with c = 1 % seals this gives ~2.2 % total friction, i.e. a
-# raise/lower pressure hysteresis of ~4.4 %, inside physics.md's net 2-5 % [L]
-N_MAJOR_PINS = 1
-PIN_TANH_RATE_RAD_S = 0.002  # [numerical]
+# --- friction: lib.sim.friction (seals and pins with a stick state, physics.md figures)
 # --- end stops and output
 STOP_OMEGA_RAD_S = 200.0  # contact mode of the cylinder end stops [numerical]
 STOP_DAMPING_RATIO = 0.5
@@ -188,14 +201,16 @@ def oil_viscosity_m2_s(temperature_c: float) -> float:
 def hose_loss_pa(
     flow_m3_s: np.ndarray, temperature_c: float, length_m: float, diameter_m: float
 ) -> np.ndarray:
-    """Signed pressure loss of one hose + fittings (laminar 64/Re or Blasius, the larger)."""
+    """Signed pressure loss of one hose + fittings (laminar 64/Re or Blasius, the larger); the
+    fittings' loss scales with the flow velocity (physics.md's 1-5 bar at 130 L/min in 1 inch)."""
     area = math.pi * diameter_m**2 / 4.0
     nu = oil_viscosity_m2_s(temperature_c)
     v = np.abs(flow_m3_s) / area
     re = np.maximum(v * diameter_m / nu, 1e-9)
     f = np.maximum(64.0 / re, 0.316 * re**-0.25)
     dp_hose = f * (length_m / diameter_m) * 0.5 * OIL_DENSITY_KG_M3 * v**2
-    dp_fit = FITTING_LOSS_PA * (flow_m3_s / FITTING_LOSS_REF_FLOW_M3_S) ** 2
+    ref_flow = FITTING_LOSS_REF_FLOW_M3_S * (diameter_m / FITTING_LOSS_REF_DIAMETER_M) ** 2
+    dp_fit = FITTING_LOSS_PA * (flow_m3_s / ref_flow) ** 2
     return np.sign(flow_m3_s) * (dp_hose + dp_fit)
 
 
@@ -401,8 +416,20 @@ def _static_pose(
 
 def _rated_head_pressure(machines: list[Machine], geom: _Geometry) -> np.ndarray:
     """Head pressure holding the boom level with rated load (level ground, rod at tank)."""
+    dummy = _dummy_inputs([m.rated_payload_kg for m in machines])
+    c = _Consts(machines, dummy)
+    n = len(machines)
+    be = np.zeros(n)
+    cs, sn = _angles(c, np.zeros(n), be, np.zeros(n))
+    _, Q, *_ = _mechanics(c, cs, sn, np.zeros((3, n)), 0.0, -GRAVITY_M_S2, 0.0)
+    _, arm = geom.length_arm(np.cos(be), np.sin(be))
+    return -Q[2] / (c.n_cyl * c.a_h * arm)
+
+
+def _dummy_inputs(payloads_kg: Sequence[float]) -> list[SessionInputs]:
+    """Two-sample standing sessions on level ground carrying the given payloads."""
     z2 = np.zeros(2)
-    dummy = [
+    return [
         SessionInputs(
             fs_hz=1.0,
             lift_command=z2,
@@ -415,17 +442,97 @@ def _rated_head_pressure(machines: list[Machine], geom: _Geometry) -> np.ndarray
             road_front_m=z2,
             road_rear_m=z2,
             bss_engaged=np.zeros(2, bool),
-            payload_kg=m.rated_payload_kg,
+            payload_kg=float(p),
         )
-        for m in machines
+        for p in payloads_kg
     ]
-    c = _Consts(machines, dummy)
-    n = len(machines)
-    be = np.zeros(n)
-    cs, sn = _angles(c, np.zeros(n), be, np.zeros(n))
-    _, Q, *_ = _mechanics(c, cs, sn, np.zeros((3, n)), 0.0, -GRAVITY_M_S2, 0.0)
-    _, arm = geom.length_arm(np.cos(be), np.sin(be))
-    return -Q[2] / (c.n_cyl * c.a_h * arm)
+
+
+def static_cylinder_force_n(
+    machine: Machine, payload_kg: float, boom_angle_rad: np.ndarray
+) -> np.ndarray:
+    """Net lift-cylinder force n (p_h A_h - p_r A_r) holding the boom at rest, frictionless, at
+    frame-relative boom angles; standing on level ground, bucket at the levelling reference,
+    the body in its static pose on the tyres. The reference a test engineer's hold is read
+    against (hysteresis) and the load the planner's lowering rate follows."""
+    beta = np.atleast_1d(np.asarray(boom_angle_rad, float))
+    machines = [machine] * beta.size
+    c = _Consts(machines, _dummy_inputs([payload_kg] * beta.size))
+    geom = _Geometry(machines)
+    zero = np.zeros(beta.size)
+    gz = np.full(beta.size, -GRAVITY_M_S2)
+    z, th = _static_pose(c, beta, zero, zero, gz, np.zeros((2, beta.size)))
+    cs, sn = _angles(c, th, beta, zero)
+    _, Q, *_ = _mechanics(c, cs, sn, np.zeros((3, beta.size)), zero, gz, 0.0)
+    _, arm = geom.length_arm(cs[4], sn[4])
+    return -Q[2] / arm
+
+
+@dataclass(frozen=True)
+class LiftRates:
+    """What one machine's lift hydraulics deliver at full lever, by boom fraction (the planner's
+    model of its machine, as an operator knows it): raise = pump flow / head area; lower =
+    max(power-down meter-in, gravity through the meter-out orifice at the static load).
+
+    Rates are d(boom fraction)/dt; raise and meter-in scale with engine speed (pump flow), all
+    three with the lever (spool opening), so a move's lever-time area is ``move_area_s``.
+    """
+
+    fractions: np.ndarray  # grid over the boom range, 0 (lower stop) .. 1 (upper stop)
+    raise_per_s: np.ndarray  # at high idle
+    lower_pump_per_s: np.ndarray  # power-down meter-in at high idle
+    lower_gravity_per_s: np.ndarray  # meter-out, boom falling under its static load
+
+    def rate_per_s(self, fraction: float, up: bool, rpm_fraction: float) -> float:
+        """Full-lever rate at a boom fraction (``rpm_fraction`` = engine / high idle speed)."""
+        f = float(np.clip(fraction, 0.0, 1.0))
+        if up:
+            return rpm_fraction * float(np.interp(f, self.fractions, self.raise_per_s))
+        pump = rpm_fraction * float(np.interp(f, self.fractions, self.lower_pump_per_s))
+        return max(pump, float(np.interp(f, self.fractions, self.lower_gravity_per_s)))
+
+    def move_area_s(self, start: float, end: float, rpm_fraction: float) -> float:
+        """Lever-time area (lever x s) that moves the boom from ``start`` to ``end``."""
+        lo, hi = sorted((float(np.clip(start, 0, 1)), float(np.clip(end, 0, 1))))
+        if hi - lo < 1e-12:
+            return 0.0
+        grid = np.linspace(lo, hi, 64)
+        up = end > start
+        rates = np.array([self.rate_per_s(f, up, rpm_fraction) for f in grid])
+        return float(np.trapezoid(1.0 / rates, grid))
+
+
+def lift_rates(machine: Machine, payload_kg: float, n_grid: int = 41) -> LiftRates:
+    """The machine's ``LiftRates`` with a payload, from the same sizing ``simulate_truth`` uses."""
+    geom = _Geometry([machine])
+    fractions = np.linspace(0.0, 1.0, n_grid)
+    span = machine.boom_angle_max_rad - machine.boom_angle_min_rad
+    beta = machine.boom_angle_min_rad + fractions * span
+    _, arm = geom.length_arm(np.cos(beta), np.sin(beta))
+    n_ah = machine.n_lift_cylinders * machine.lift_head_area_m2
+    n_ar = machine.n_lift_cylinders * machine.lift_rod_area_m2
+    k_low, q_power_down = _lowering_sizing([machine], geom)
+    force = static_cylinder_force_n(machine, payload_kg, beta)
+    head_pa = np.maximum((force + n_ar * MAKEUP_PRESSURE_PA) / n_ah, 0.0)
+    per_rad = 1.0 / span
+    return LiftRates(
+        fractions=fractions,
+        raise_per_s=machine.pump_flow_max_m3_s / (n_ah * arm) * per_rad,
+        lower_pump_per_s=float(q_power_down[0]) / (n_ar * arm) * per_rad,
+        lower_gravity_per_s=float(k_low[0]) * np.sqrt(head_pa) / (n_ah * arm) * per_rad,
+    )
+
+
+def _lowering_sizing(machines: list[Machine], geom: _Geometry) -> tuple[np.ndarray, np.ndarray]:
+    """Meter-out orifice coefficient (m^3/s/sqrt(Pa)) and power-down flow at high idle (m^3/s),
+    per session: LOWERING_TIME_RATED_S by gravity with rated load, LOWERING_TIME_EMPTY_S by
+    the pump."""
+    n_cyl = _col(machines, lambda m: m.n_lift_cylinders)
+    a_h = _col(machines, lambda m: m.lift_head_area_m2)
+    a_r = _col(machines, lambda m: m.lift_rod_area_m2)
+    p_rated = _rated_head_pressure(machines, geom)
+    k_low = n_cyl * a_h * geom.stroke / LOWERING_TIME_RATED_S / np.sqrt(p_rated)
+    return k_low, n_cyl * a_r * geom.stroke / LOWERING_TIME_EMPTY_S
 
 
 def _effective_gravity_arrays(p: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -456,6 +563,11 @@ def _validate(
                 raise ValueError(f"{name}: session {i} has shape {arr.shape}, expected ({n},)")
             if name != "bss_engaged" and not np.all(np.isfinite(arr)):
                 raise ValueError(f"{name}: session {i} has non-finite values")
+        if s.lever_target_rad is not None and np.shape(s.lever_target_rad) != (n,):
+            raise ValueError(
+                f"lever_target_rad: session {i} has shape {np.shape(s.lever_target_rad)}, "
+                f"expected ({n},)"
+            )
         if not np.isfinite(s.payload_kg) or s.payload_kg < 0:
             raise ValueError(f"payload_kg: session {i} has {s.payload_kg} (must be >= 0)")
         if s.payload_kg > m.full_scale_load_kg:
@@ -506,6 +618,10 @@ def _time_since_engaged_s(bss: np.ndarray, fs_hz: float) -> np.ndarray:
 # rows of the exogenous array (n_in, K, B), interpolated per step
 _R_RAISE, _R_K4, _R_U, _R_UD, _R_UDD, _R_GX, _R_GZ = 0, slice(1, 5), 5, 6, 7, 8, 9
 _R_ROAD, _R_ROADD, _R_EQ, _R_GXD, _R_GZD, _R_MTGZ = slice(10, 12), slice(12, 14), 14, 15, 16, 17
+_R_PD, _R_ROD_BSS, _R_T_UP, _R_T_DN = 18, 19, 20, 21
+OPEN_LOOP_TARGET_RAD = 10.0  # beyond any boom angle: the lever gate stays fully open
+# the operator eases the lever off linearly over the last few degrees before the target [L]
+APPROACH_BAND_RAD = math.radians(3.0)
 # cofactors of the symmetric 3x3 mass matrix stored as (M00, M01, M02, M11, M12, M22):
 # C = M[a] M[b] - M[c] M[d] for (C00, C01, C02, C11, C12, C22)
 _COF_IDX = np.array(
@@ -570,6 +686,17 @@ def simulate_truth(
     rf_in, rr_in = P["road_front_m"], P["road_rear_m"]
     rfd_in, rrd_in = grad(rf_in), grad(rr_in)
     cmd = P["lift_command"]
+    target = _pad(
+        [
+            np.full(s.n_steps, np.nan)
+            if s.lever_target_rad is None
+            else np.asarray(s.lever_target_rad, float)
+            for s in inputs
+        ],
+        n_in,
+    )
+    has_target = np.isfinite(target)
+    target = np.where(has_target, target, 0.0)
     col = lambda get: _col(machines, get)[:, None]  # noqa: E731  (B, 1) for the input rows
     q_max = col(lambda m: m.pump_flow_max_m3_s)
     q_pump = q_max * np.clip(P["engine_speed_rpm"] / col(lambda m: m.high_idle_rpm), 0.0, 1.0)
@@ -577,7 +704,8 @@ def simulate_truth(
     # ---- valve and line sizing (from each machine and physics.md's cycle figures), (B,)
     k_rod = q_max[:, 0] * a_r / a_h / math.sqrt(ROD_METER_OUT_DP_PA)
     p_rated = _rated_head_pressure(machines, geom)
-    k_low = n_cyl * a_h * stroke / LOWERING_TIME_RATED_S / np.sqrt(p_rated)
+    k_low, q_power_down = _lowering_sizing(machines, geom)
+    power_down = q_power_down[:, None] / q_max  # meter-in flow as a fraction of pump flow
     p_relief = _col(machines, lambda m: m.relief_pressure_pa)
     g_relief = q_max[:, 0] / (RELIEF_OVERRIDE_PA_FRACTION * p_relief)
     # BSS: gas volume given at the loaded operating point (rated load, boom level)
@@ -608,8 +736,8 @@ def simulate_truth(
             for r in (
                 cmd.clip(0, None) * q_pump,  # raise flow
                 k_low[:, None] * (-cmd).clip(0, None),  # K4: head meter-out coeff
-                k_rod[:, None] * (cmd.clip(0, None) + bss_in),  # rod -> tank coeff
-                k_rod[:, None] * (-cmd).clip(0, None),  # rod make-up coeff
+                k_rod[:, None] * cmd.clip(0, None),  # rod -> tank coeff (raising)
+                k_rod[:, None] * (-cmd).clip(0, None),  # rod make-up (check valve) coeff
                 kr[:, None] * full_in,  # accumulator restrictor coeff
                 u_in,
                 ud_in,
@@ -624,6 +752,10 @@ def simulate_truth(
                 gxd_in,
                 gzd_in,
                 c.m_tot[:, None] * gz_in,
+                (-cmd).clip(0, None) * q_pump * power_down,  # rod meter-in (power down) flow
+                k_rod[:, None] * bss_in,  # rod -> tank while the BSS is engaged
+                np.where(has_target & (cmd >= 0), target, OPEN_LOOP_TARGET_RAD),
+                np.where(has_target & (cmd < 0), target, -OPEN_LOOP_TARGET_RAD),
             )
         ],
         axis=1,
@@ -658,7 +790,15 @@ def simulate_truth(
     p_a = np.where(bss_in[:, 0], p_h, np.maximum(p_h, precharge))
     # state (9, B): z, theta, beta, their rates, p_head, p_rod, p_acc
     X = np.stack([z, th, be, np.zeros(B), np.zeros(B), np.zeros(B), p_h, np.zeros(B), p_a])
+    # friction: bristle stiffness from the Coulomb level at rated load, level boom; its damping
+    # from the boom's mass referred to the piston
+    _, arm0 = geom.length_arm(np.ones(B), np.zeros(B))
+    head_force_n = n_cyl * a_h * p_rated
+    f_ref = fr.coulomb_force_n(n_cyl, head_force_n, 0.0, head_force_n * arm0, arm0)
+    sigma0 = fr.bristle_stiffness_n_m(f_ref)
     hyd = dict(
+        sigma0=sigma0,
+        sigma1=fr.bristle_damping_n_s_m(sigma0, m_eq),
         v_hose=v_hose,
         inv_b_oil=inv_b_oil,
         p_relief=p_relief,
@@ -718,10 +858,9 @@ def _integrate(
     m_base = np.stack([c.I1 + c.I2 + I3, c.I2 + G * I3, c.I2 + G * G * I3])
     ab, ab2 = np.stack([geom.a, geom.b]), -2.0 * np.stack([geom.a, geom.b])
     na2 = np.stack([n_ah, n_ar])
-    n_f0 = n_cyl * SEAL_F0_N
-    n_visc = n_cyl * SEAL_VISCOUS_N_S_M
-    inv_v = np.array([[1.0 / SEAL_TANH_VELOCITY_M_S], [1.0 / PIN_TANH_RATE_RAD_S]])
-    k_pin = PIN_FRICTION_FRACTION * N_MAJOR_PINS
+    sigma0, sigma1 = hyd["sigma0"], hyd["sigma1"]
+    z_br, zd_br = np.zeros(B), np.zeros(B)  # friction bristle deflection and its rate
+    f_c = np.zeros(B)
     # capacitances divided by dt (the pressure system below is divided by dt)
     vol_gain = np.stack([n_ah, -n_ar]) / dt  # chamber + hose volume = gain * stroke + base
     dead = n_cyl * CHAMBER_DEAD_VOLUME_M3 + hyd["v_hose"]
@@ -752,6 +891,10 @@ def _integrate(
     x_raise, k4, u, ud, udd = xb[_R_RAISE], xb[_R_K4], xb[_R_U], xb[_R_UD], xb[_R_UDD]
     gx, gz, road4, x_eq = xb[_R_GX], xb[_R_GZ], xb[10:14].reshape(2, 2, B), xb[_R_EQ]
     gxd, gzd, mtgz, roadd = xb[_R_GXD], xb[_R_GZD], xb[_R_MTGZ], xb[_R_ROADD]
+    x_pd, rod_bss, t_up, t_dn = xb[_R_PD], xb[_R_ROD_BSS], xb[_R_T_UP], xb[_R_T_DN]
+    gate = np.ones(B)
+    pd_open = np.ones(B)
+    inv_band = 1.0 / APPROACH_BAND_RAD
     # ---- work buffers and their views
     ang = buf(5)
     ang3, ang23 = ang[:3], ang[2:4]
@@ -780,8 +923,8 @@ def _integrate(
     length, arm_one = buf(), buf(2)
     arm_one[1] = 1.0
     arm = arm_one[0]
-    sb, sbn, tt = buf(2), buf(2), buf(2)
-    sd, sd_n, bed_n, tanh_sd, tanh_b = sb[0], sbn[0], sbn[1], tt[0], tt[1]
+    sb, sbn = buf(2), buf(2)
+    sd, sd_n = sb[0], sbn[0]
     s, sc, pen_s, on = buf(), buf(), buf(), np.zeros(B, bool)
     npr = buf(2)
     force, fcn, e, st, q2g = buf(), buf(), buf(), buf(), buf()
@@ -834,7 +977,6 @@ def _integrate(
     energy = buf(4)
     e_hyd, e_comp, e_diss, e_ext = energy
     f_fr = e if fric else np.zeros(B)
-    tau_pin = q2g if fric else np.zeros(B)
     n_last = rows.shape[0] - 1
     ratio = fs / step_hz
     k_prev = -1
@@ -848,6 +990,12 @@ def _integrate(
             np.subtract(rows[min(k_in + 1, n_last)], row_k, out=slope)
         np.multiply(slope, min(pos_in - k_in, 1.0), out=xb)
         xb += row_k
+        # the operator's closed loop: lever eased off within APPROACH_BAND_RAD of the target
+        np.minimum(t_up - be, be - t_dn, out=gate)
+        gate *= inv_band
+        np.clip(gate, 0.0, 1.0, out=gate)
+        xb[[_R_RAISE, 1, 2, 3, _R_PD]] *= gate
+        xb[2] += rod_bss
         # ---- mechanics at the old state: angles, w vectors, generalised forces
         np.multiply(t_be, be, out=ang)
         ang3 += th
@@ -893,25 +1041,13 @@ def _integrate(
         np.multiply(na2, p_hr, out=npr)
         np.subtract(npr[0], npr[1], out=force)
         if fric:
-            np.multiply(sb, inv_v, out=tt)
-            np.tanh(tt, out=tt)
-            np.add(npr[0], npr[1], out=fcn)
-            fcn *= SEAL_PRESSURE_COEFF
-            fcn += n_f0
-            np.multiply(sd, sd, out=e)
-            e *= -1.0 / SEAL_STRIBECK_VELOCITY_M_S**2
-            np.exp(e, out=e)
-            e *= SEAL_BREAKAWAY_RATIO - 1.0
-            e += 1.0
-            e *= fcn
-            e *= tanh_sd
-            e += np.multiply(n_visc, sd, out=st)  # e = f_fr, seal friction of all cylinders
-            force -= e
+            # seals and pins with a stick state (lib.sim.friction): Coulomb level at the old
+            # pressures and gravity moment, force from the bristle state
             np.multiply(G, qg2, out=q2g)
-            q2g += qg1
-            np.abs(q2g, out=q2g)
-            q2g *= tanh_b
-            q2g *= k_pin  # q2g = tau_pin
+            q2g += qg1  # gravity moment on the boom coordinate
+            f_c[:] = fr.coulomb_force_n(n_cyl, npr[0], npr[1], q2g, arm)
+            e[:] = fr.friction_force_n(z_br, zd_br, sd, sigma0, sigma1, n_cyl)
+            force -= e
         np.multiply(k_stop, pen_s, out=st)
         st += np.multiply(c_stop, sd, out=fcn)
         st *= on
@@ -920,8 +1056,6 @@ def _integrate(
         q2 += qb
         force *= arm
         q2 += force
-        if fric:
-            q2 -= tau_pin
         # ---- accelerations
         if chassis:
             np.multiply(g1, wx2, out=m12v)
@@ -962,6 +1096,8 @@ def _integrate(
         np.multiply(acc, dt, out=vel_n)
         vel_n += vel
         np.multiply(arm_one, bed_new, out=sbn)  # new piston velocity and boom rate
+        if fric:
+            z_new, zd_br = fr.bristle_step(z_br, sd_n, f_c, sigma0, dt)
         # ---- hydraulics, linearly implicit with the new piston velocity (divided by dt)
         np.add(pres, P_ATM_PA, out=p_abs)
         np.maximum(p_abs, 1.0e4, out=p_abs)
@@ -991,17 +1127,25 @@ def _integrate(
         d2 /= hh  # d(fo)/d(dp)
         np.multiply(k4, fo, out=kf)
         np.multiply(k4, d2, out=kg)
+        kf2 *= dpo_mk > 0.0  # the make-up check valve only refills
+        kg2 *= dpo_mk > 0.0
         np.subtract(p_hr, p_rel, out=over)
         np.greater(over, 0.0, out=on_rel)
         np.multiply(g_rel, on_rel, out=g_over)
         np.multiply(g_over, over, out=q_rel)
         np.subtract(x_raise, kf0, out=q_h)
         np.subtract(kf2, kf1, out=q_r)
+        # power-down meter-in from the pump while lowering, cut back near its pressure limit
+        np.subtract(POWER_DOWN_PRESSURE_PA, p_r, out=pd_open)
+        pd_open *= 1.0 / POWER_DOWN_BAND_PA
+        np.clip(pd_open, 0.0, 1.0, out=pd_open)
+        q_r += x_pd * pd_open
         np.multiply(p_hr, lk, out=out_hr)
         out_hr += q_rel
         qhr -= out_hr  # net inflow (head, rod) from valve, leakage and relief
         np.copyto(g_h, kg0)
         np.add(kg1, kg2, out=g_rn)
+        g_rn += x_pd * ((pd_open > 0.0) & (pd_open < 1.0)) / POWER_DOWN_BAND_PA
         ghr += g_over
         ghr += lk
         np.subtract(p_h, p_r, out=dph)
@@ -1048,7 +1192,6 @@ def _integrate(
             e_comp += dt * (ph_m * c_h * dp_h + pr_m * c_r * dp_r + pa_m * c_a * dp_a) + w_eq
             p_diss = (
                 f_fr * sd_n
-                + tau_pin * bed_n
                 + c_stop * sd * sd_n * on
                 + (pa_m - ph_m) * qha_n
                 + (ph_m - pr_m) * q_int
@@ -1061,8 +1204,14 @@ def _integrate(
                 p_ext = p_ext + f_ty[0] * roadd[0] + f_ty[1] * roadd[1]
             e_diss += dt * p_diss
             e_ext += dt * p_ext
+            if fric:  # elastic energy of the stuck seals: stored, not dissipated
+                w_br = sigma0 * (z_br + 0.5 * (z_new - z_br)) * (z_new - z_br)
+                e_comp += w_br
+                e_diss -= w_br
         # ---- update: velocities, pressures, then positions with the new velocities
         np.copyto(vel, vel_n)
+        if fric:
+            z_br = z_new
         pres += dp
         p_a += dp_eq
         np.maximum(p_hr, CAVITATION_GAUGE_PA, out=p_hr)

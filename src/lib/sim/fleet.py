@@ -18,8 +18,11 @@ boom, so by virtual work the lift cylinders see the bucket and payload weights a
 x_pin + G (x_cog - x_pin) and the tilt linkage carries the rest of the load moment. The boom
 CoG (0.35-0.55 L) is the one figure fitted to physics.md's empty / full static head pressures
 (equal and opposite errors; L350H hits the 0.35 L bound and stays ~14 % high when full,
-physics.md's row being inconsistent with its own masses and geometry). The BSS restrictor gives
-a damping ratio of 0.15 and the tyres a 1.6 Hz body pitch mode (geometric mean empty / rated).
+physics.md's row being inconsistent with its own masses and geometry). The boom's +-35 deg
+travel is one the L120H's [H] pump fills in ~6 s; the other machines' pump flow scales with
+their swept volume (the same raise time). The BSS restrictor makes the boom mode's damping ratio
+0.12 friction included, and the tyres give a 1.6 Hz body pitch mode (geometric mean empty /
+rated).
 ``fleet_table()`` and ``sources_table(name)`` list everything with its confidence.
 """
 
@@ -30,6 +33,8 @@ from dataclasses import dataclass, field, fields, replace
 from typing import Literal
 
 import pandas as pd
+
+from lib.sim import friction
 
 Confidence = Literal["H", "M", "L"]
 
@@ -118,10 +123,15 @@ class Machine:
 
 GRAVITY_M_S2 = 9.81
 GAS_POLYTROPIC_EXPONENT = 1.4  # physics.md: n ~ 1.4 for oscillation
-BSS_DESIGN_DAMPING_RATIO = 0.15  # physics.md: 0.1-0.2, several visible cycles
+BSS_DESIGN_DAMPING_RATIO = 0.12  # physics.md: 0.1-0.2, several visible cycles; friction included
+BSS_MIN_RESTRICTOR_RATIO = 0.02  # the restrictor always adds some damping [L]
 BSS_DESIGN_AMPLITUDE_RAD = math.radians(1.0)  # restrictor linearised at a +-1 deg oscillation
-BOOM_ANGLE_MIN_RAD = math.radians(-45.0)
-BOOM_ANGLE_MAX_RAD = math.radians(45.0)
+# Boom travel +-35 deg [L]: on the L120H class (2.9 m boom, pivot ~2 m up) the bucket pin runs
+# from ~0.35 m (bucket on the ground) to ~3.7 m, and the lift cylinders' swept volume is one that
+# physics.md's [H] 255 L/min pump fills in ~6 s, its 5-6.5 s full raise. (+-45 deg, the earlier
+# guess, needed 328 L/min for that raise time: more than the pump delivers.)
+BOOM_ANGLE_MIN_RAD = math.radians(-35.0)
+BOOM_ANGLE_MAX_RAD = math.radians(35.0)
 # boom CoG along the pivot->pin line, fraction of the boom length: plausible range [L]
 BOOM_COG_ALONG_BOUNDS = (0.35, 0.55)
 # bucket shape, in units of its depth d (back wall -> cutting edge) [L]
@@ -129,6 +139,7 @@ BUCKET_DEPTH_PER_CUBE_ROOT = 0.80  # d = 0.80 capacity^(1/3): ~1.25 m for a ~3.7
 BUCKET_PIN_BEHIND_WALL = 0.10  # boom pin bosses behind the back wall
 BUCKET_PIN_ABOVE_FLOOR = 0.30  # ... and above the bucket floor
 BUCKET_SPREAD_PER_DEPTH = 0.20  # front / back-loaded material moves the payload CoG by this
+L120_PUMP_FLOW_L_MIN = 255.0  # physics.md: load-sensing pump of ~255 L/min, L120 class [H]
 # physics.md: body pitch on the tyres ~1.2-2 Hz; design value for the geometric mean of the
 # empty and rated-payload pitch frequencies (a heavy payload far ahead of the front axle lowers
 # the loaded frequency by ~20 %, so designing at rated payload alone puts empty above 2 Hz)
@@ -270,6 +281,16 @@ def _cylinder_length(
     return math.hypot(bx - frame_mount[0], bz - frame_mount[1])
 
 
+def _l120_swept_m3() -> float:
+    """Swept head-side volume of the L120H class's two lift cylinders over the boom travel."""
+    a = _ANCHORS["L120H"]
+    frame_mount, boom_mount = _lift_geometry(a.moment_arm_m)
+    stroke = _cylinder_length(frame_mount, boom_mount, BOOM_ANGLE_MAX_RAD) - _cylinder_length(
+        frame_mount, boom_mount, BOOM_ANGLE_MIN_RAD
+    )
+    return 2 * math.pi * a.lift_bore_m**2 / 4.0 * stroke
+
+
 def _build_machine(name: str) -> Machine:
     """Derive every figure of one model from physics.md's tables and the documented rules."""
     operating_mass_kg, full_scale_kg, linkage = _FLEET_TABLE[name]
@@ -316,8 +337,12 @@ def _build_machine(name: str) -> Machine:
     put("lift_boom_mount_m", geo, "L")
     put("lift_retracted_length_m", "L: pin-to-pin length at the lower boom stop (geometry)", "L")
     put("lift_stroke_m", "L: length change lower -> upper boom stop (geometry)", "L")
-    put("boom_angle_min_rad", "L: -45 deg, lower stop (bucket on the ground), typical range", "L")
-    put("boom_angle_max_rad", "L: +45 deg, upper stop, typical ~90 deg total boom travel", "L")
+    travel = (
+        "L: +-35 deg, 70 deg of travel: pin ~0.35 m to ~3.7 m above ground on the L120H class; "
+        "a swept volume physics.md's 255 L/min pump fills in its 5-6.5 s full raise"
+    )
+    put("boom_angle_min_rad", f"{travel} (lower stop: bucket on the ground)", "L")
+    put("boom_angle_max_rad", f"{travel} (upper stop)", "L")
 
     # tilt linkage: how the locked bucket turns with the boom (needed by the statics below)
     gain = 0.02 if linkage == "TP" else 0.20
@@ -453,16 +478,21 @@ def _build_machine(name: str) -> Machine:
     put("hose_inner_diameter_m", "L: 1 inch on the L120H class (physics.md), x bore ratio", "L")
 
     # hydraulics
-    mass_ratio = operating_mass_kg / ref120.operating_mass_kg
+    # the lift circuit: the L120H class has physics.md's [H] pump; the others are sized for the
+    # same full-raise time (swept volume ratio), as spec sheets show similar cycle times across
+    # sizes [L] (an operating-mass ratio gave 5.6-7.4 s, the large machines out of physics.md)
+    swept_m3 = head_area_m2 * (extended - retracted)
     if name == "L120H":
         put("pump_flow_max_m3_s", "physics.md: ~255 L/min load-sensing pump, L120 class [H]", "H")
+        pump_flow = L120_PUMP_FLOW_L_MIN / 60_000.0
     else:
         put(
             "pump_flow_max_m3_s",
-            "L: 255 L/min (L120 class, physics.md [H]) x operating-mass ratio",
+            "L: physics.md's 255 L/min (L120 class [H]) x the ratio of the lift cylinders' swept "
+            "volumes: the same full-raise time as the L120H",
             "L",
         )
-    pump_flow = round(255.0 * mass_ratio, 0) / 60_000.0
+        pump_flow = round(L120_PUMP_FLOW_L_MIN * swept_m3 / _l120_swept_m3(), 0) / 60_000.0
     put("relief_pressure_pa", "physics.md: boom-raise port relief up to ~34 MPa [H]", "H")
     if operating_mass_kg < 18_000:
         low_idle, high_idle = 750.0, 2_000.0
@@ -568,10 +598,15 @@ def _build_machine(name: str) -> Machine:
         sources=src,
     )
 
-    # restrictor: damping ratio 0.15 at a +-1 deg oscillation with the rated payload
+    # restrictor: the boom mode's damping ratio at a +-1 deg oscillation with the rated payload
+    # is BSS_DESIGN_DAMPING_RATIO, friction included: the restrictor adds what the seals and pins
+    # (describing function of their Coulomb level, lib.sim.friction) do not
     stiffness, inertia = _bss_stiffness_and_inertia(machine, rated_payload_kg)
     omega = math.sqrt(stiffness / inertia)
-    damping_nms = 2.0 * BSS_DESIGN_DAMPING_RATIO * math.sqrt(stiffness * inertia)
+    critical_nms = 2.0 * math.sqrt(stiffness * inertia)
+    zeta_friction = bss_friction_damping_ratio(machine)
+    zeta_restrictor = max(BSS_DESIGN_DAMPING_RATIO - zeta_friction, BSS_MIN_RESTRICTOR_RATIO)
+    damping_nms = zeta_restrictor * critical_nms
     displacement_m3_rad = head_area_m2 * a.moment_arm_m
     linear_resistance = damping_nms / displacement_m3_rad**2
     flow_amplitude = displacement_m3_rad * omega * BSS_DESIGN_AMPLITUDE_RAD
@@ -579,8 +614,10 @@ def _build_machine(name: str) -> Machine:
     restrictor = float(f"{linear_resistance * 3.0 * math.pi / (8.0 * flow_amplitude):.3g}")
     put(
         "bss_restrictor_coeff_pa_s2_m6",
-        "L: damping ratio 0.15 (physics.md 0.1-0.2) at a +-1 deg boom oscillation with the "
-        "rated payload, k Q|Q| linearised by its describing function",
+        f"L: the boom mode's damping ratio {BSS_DESIGN_DAMPING_RATIO} (physics.md 0.1-0.2, "
+        f"several visible cycles) at a +-1 deg oscillation with the rated payload, friction "
+        f"included: seals and pins give {zeta_friction:.3f}, the restrictor (k Q|Q| linearised by "
+        f"its describing function) {zeta_restrictor:.3f}",
         "L",
     )
     # tyres: equal front/rear stiffness giving the design pitch frequency (geometric mean of
@@ -711,6 +748,27 @@ def _bss_stiffness_and_inertia(machine: Machine, payload_kg: float) -> tuple[flo
     arm_m = lift_moment_arm_m(machine, 0.0)
     stiffness = GAS_POLYTROPIC_EXPONENT * head_pa * area_m2**2 * arm_m**2 / gas_volume_m3
     return stiffness, boom_inertia_about_pivot_kgm2(machine, payload_kg)
+
+
+def bss_friction_damping_ratio(
+    machine: Machine,
+    payload_kg: float | None = None,
+    amplitude_rad: float = BSS_DESIGN_AMPLITUDE_RAD,
+) -> float:
+    """Damping ratio the seal and pin friction give the boom-suspension mode at level boom,
+    rod side vented, in a harmonic oscillation of ``amplitude_rad`` (describing function)."""
+    payload_kg = machine.rated_payload_kg if payload_kg is None else payload_kg
+    stiffness, inertia = _bss_stiffness_and_inertia(machine, payload_kg)
+    head_pa = level_boom_static_head_pressure_pa(machine, payload_kg)
+    arm_m = lift_moment_arm_m(machine, 0.0)
+    n = machine.n_lift_cylinders
+    area_m2 = n * machine.lift_head_area_m2
+    coulomb_n = float(
+        friction.coulomb_force_n(n, head_pa * area_m2, 0.0, head_pa * area_m2 * arm_m, arm_m)
+    )
+    omega = math.sqrt(stiffness / inertia)
+    piston_nsm = friction.equivalent_damping_n_s_m(coulomb_n, amplitude_rad * arm_m, omega, n)
+    return piston_nsm * arm_m**2 / (2.0 * math.sqrt(stiffness * inertia))
 
 
 def bss_period_estimate_s(machine: Machine, payload_kg: float) -> float:

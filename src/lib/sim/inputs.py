@@ -34,6 +34,9 @@ class SessionInputs:
     payload_cog_height_shift_m: float = 0.0  # + = heaped higher
     initial_boom_angle_rad: float | None = None  # None: resting on the lower stop
     oil_temperature_c: float = 50.0
+    # the operator's closed loop: per sample, the frame-relative boom angle the current lever
+    # pulse aims at (NaN: open loop); the operator eases the lever off as the boom nears it
+    lever_target_rad: np.ndarray | None = None
 
     @property
     def n_steps(self) -> int:

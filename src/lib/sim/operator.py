@@ -6,16 +6,23 @@ renderers turn it into per-sample signals. Deterministic from a ``numpy.random.G
 Conventions:
 
 * Lift command: spool opening, −1 (lower) … +1 (raise); 0 = lever centred (hold).
-* Boom *fraction*: 0 = lower stop (``boom_angle_min_rad``), 1 = upper stop. Planned angles are
-  *open-loop estimates* (lever × engine-speed × time); the simulator decides where the boom
-  really goes. Raise rate at full lever and high idle: full range in
-  ``FULL_RAISE_HIGH_IDLE_S``, scaled by ``rpm / high_idle_rpm`` (pump flow ∝ engine speed);
-  lowering (gravity-driven) takes ``FULL_LOWER_S`` for the full range at full lever.
+* Boom *fraction*: 0 = lower stop (``boom_angle_min_rad``), 1 = upper stop.
+* Planning with the machine's own hydraulics: the operator knows how fast *this* machine's boom
+  moves (``lib.sim.dynamics.LiftRates``: raise = pump flow / head area, ∝ engine speed; lower =
+  the faster of the pump-driven meter-in and gravity through the meter-out, so a loaded boom
+  comes down faster) and sizes each lever pulse's lever-time area for the move, plus the
+  engine's spin-up when it revs for the raise. Then, as a person does, they close the loop: a
+  pulse toward a hold carries its target angle (``lever_target``) and the simulator eases the
+  lever off over the last few degrees (``lib.sim.dynamics.APPROACH_BAND_RAD``). Pulses are
+  planned ``CLOSED_LOOP_MARGIN`` longer than the open-loop estimate, so an unplanned extra load
+  (friction, driving, a slow engine) still reaches the target; corrections and the final
+  lowering onto the stop stay open loop.
 * Bucket tilt: relative to the levelling reference, **+ = rolled back** (curled towards the
   machine, material held in), − = tipped forward (dumping side).
 
 Sources: physics.md "Work cycle and material" (raise 5–6.5 s loaded at high idle, lowering
-2.5–4 s [L/M]). Every other figure is an [L] estimate, named as a constant.
+2.5–4 s [L/M]), delivered by ``lib.sim.dynamics``' sizing. Every other figure is an [L]
+estimate, named as a constant.
 """
 
 from __future__ import annotations
@@ -37,10 +44,10 @@ from lib.sim.signals import (
 )
 
 if TYPE_CHECKING:
+    from lib.sim.dynamics import LiftRates
     from lib.sim.fleet import Machine
 
-FULL_RAISE_HIGH_IDLE_S = 5.75  # full boom range, full lever, high idle (5–6.5 s) [physics.md]
-FULL_LOWER_S = 3.25  # full boom range lowering at full lever (2.5–4 s) [physics.md]
+CLOSED_LOOP_MARGIN = 1.2  # pulses toward a target are planned 20 % longer; the gate ends them [L]
 HAND_RAMP_S = (0.25, 0.6)  # lever ramp time: a human hand needs >= ~0.2–0.4 s [L]
 MAX_LEVER_RATE_PER_S = 8.0  # bound on |d lift_command / dt| that the builders respect [L]
 ENGINE_TAU_S = 0.35  # engine speed response, per stage of a 2-stage lag [L]
@@ -69,7 +76,9 @@ class LiftSegment:
     ramp_up_s: float = 0.0
     ramp_down_s: float = 0.0
     engine_rpm: float = 0.0  # the operator's engine-speed request during the segment
-    fraction_end: float = 0.0  # planned boom fraction at the end (open-loop estimate)
+    fraction_end: float = 0.0  # planned boom fraction at the end
+    closed_loop: bool = False  # the lever aims at fraction_end (eased off near it)
+    fraction_start: float = 0.0  # planned boom fraction at the start
 
     @property
     def end_s(self) -> float:
@@ -99,25 +108,29 @@ EnginePolicy = Callable[[int], tuple[float, float]]
 """Lift index -> (engine rpm while resting/holding/lowering, engine rpm while raising)."""
 
 
-def _pulse_for_move(
-    delta_fraction: float,
-    rate_full_per_s: float,
-    level: float,
-    ramp_up_s: float,
-    ramp_down_s: float,
+def _pulse_for_area(
+    area_s: float, level: float, ramp_up_s: float, ramp_down_s: float
 ) -> tuple[float, float]:
-    """Lever level and total duration of a pulse that moves the boom by ``delta_fraction``.
+    """Lever level and total duration of a pulse of lever-time area ``area_s`` (lever x s).
 
     The pulse is a trapezoid with raised-cosine edges; its lever-time area is
-    ``level * (plateau + (ramp_up + ramp_down) / 2)``.
+    ``level * (plateau + (ramp_up + ramp_down) / 2)``; a small area lowers the level instead.
     """
-    area_s = abs(delta_fraction) / rate_full_per_s
     half_ramps = 0.5 * (ramp_up_s + ramp_down_s)
     plateau_s = area_s / level - half_ramps
     if plateau_s < 0.0:
         level = area_s / half_ramps
         plateau_s = 0.0
     return level, ramp_up_s + plateau_s + ramp_down_s
+
+
+def spin_up_area_s(level: float, rpm_from: float, rpm_to: float) -> float:
+    """Lever-time area lost while the engine revs from ``rpm_from`` to ``rpm_to`` for a raise:
+    the pump flow lags the request through the engine's two lags (deficit = sum of the time
+    constants x the relative step), which the operator makes up by holding the lever longer."""
+    if rpm_to <= rpm_from:
+        return 0.0
+    return level * 2.0 * ENGINE_TAU_S * (1.0 - rpm_from / rpm_to)
 
 
 def _plan_one_lift(
@@ -128,6 +141,7 @@ def _plan_one_lift(
     rng: np.random.Generator,
     rpm_rest: float,
     rpm_raise: float,
+    rates: LiftRates,
     *,
     n_holds: int | None = None,
     targets: Sequence[float] | None = None,
@@ -135,9 +149,8 @@ def _plan_one_lift(
     allow_corrections: bool = True,
     rest_s: float | None = None,
 ) -> list[LiftSegment]:
-    """Segments of one lift (start time 0): raise to 1–3 holds, lower to the base, rest."""
-    raise_rate = (rpm_raise / machine.high_idle_rpm) / FULL_RAISE_HIGH_IDLE_S
-    lower_rate = 1.0 / FULL_LOWER_S
+    """Segments of one lift (start time 0): 1–3 holds on the way up (or the ``targets``, in
+    order, up or down, each held), maybe a partial lowering and hold, lower to the base, rest."""
     lo = max(style.target[0], base_fraction + 0.12)
     hi = style.target[1]
     if targets is None:
@@ -150,6 +163,7 @@ def _plan_one_lift(
     segs: list[LiftSegment] = []
     t = 0.0
     f = base_fraction
+    high = float(machine.high_idle_rpm)
 
     def add(
         kind: str,
@@ -158,10 +172,12 @@ def _plan_one_lift(
         r1: float = 0.0,
         r2: float = 0.0,
         rpm: float = rpm_rest,
-        f_end: float = f,
+        f_end: float | None = None,
+        closed_loop: bool = False,
     ) -> None:
         nonlocal t
-        segs.append(LiftSegment(kind, t, dur, lift, level, r1, r2, rpm, f_end))
+        end = f if f_end is None else f_end
+        segs.append(LiftSegment(kind, t, dur, lift, level, r1, r2, rpm, end, closed_loop, f))
         t += dur
 
     def hold() -> None:
@@ -169,45 +185,50 @@ def _plan_one_lift(
         dur = uniform(rng, style.hold_s)
         if allow_corrections and rng.random() < style.correction_p and dur > 2.0:
             before = uniform(rng, (0.4, 0.6)) * (dur - 1.5)
-            add("hold", before, f_end=f)
+            add("hold", before)
             r = uniform(rng, (HAND_RAMP_S[0], HAND_RAMP_S[0] + 0.1))
             sign = 1.0 if rng.random() < 0.5 else -1.0
             lvl = sign * uniform(rng, (0.08, 0.18))
             plateau = uniform(rng, (0.1, 0.3))
             area = abs(lvl) * (plateau + r)
-            rate = raise_rate if sign > 0 else lower_rate
-            f = float(np.clip(f + sign * area * rate, 0.0, 1.0))
-            add("correction", 2 * r + plateau, lvl, r, r, rpm_rest, f)
-            add("hold", dur - before - (2 * r + plateau), f_end=f)
+            rate = rates.rate_per_s(f, sign > 0, rpm_rest / high)
+            f_end = float(np.clip(f + sign * area * rate, 0.0, 1.0))
+            add("correction", 2 * r + plateau, lvl, r, r, rpm_rest, f_end)
+            f = f_end
+            add("hold", dur - before - (2 * r + plateau))
         else:
-            add("hold", dur, f_end=f)
+            add("hold", dur)
+
+    def move(target: float, level_range: tuple[float, float]) -> None:
+        """A closed-loop pulse to ``target`` (its open-loop area x CLOSED_LOOP_MARGIN)."""
+        nonlocal f
+        up = target > f
+        rpm = rpm_raise if up else rpm_rest
+        r1, r2 = uniform(rng, style.ramp_s), uniform(rng, style.ramp_s)
+        level = uniform(rng, level_range)
+        area = rates.move_area_s(f, target, rpm / high)
+        if up:
+            area += spin_up_area_s(level, rpm_rest, rpm_raise)
+        level, dur = _pulse_for_area(CLOSED_LOOP_MARGIN * area, level, r1, r2)
+        add("raise" if up else "lower", dur, level if up else -level, r1, r2, rpm, target, True)
+        f = float(target)
 
     for target in targets:
-        r1, r2 = uniform(rng, style.ramp_s), uniform(rng, style.ramp_s)
-        level, dur = _pulse_for_move(
-            target - f, raise_rate, uniform(rng, style.raise_level), r1, r2
-        )
-        f = float(target)
-        add("raise", dur, level, r1, r2, rpm_raise, f)
+        move(float(target), style.raise_level if target > f else style.lower_level)
         hold()
     if allow_partial_lower and rng.random() < style.partial_lower_p and f - base_fraction > 0.35:
-        target = uniform(rng, (base_fraction + 0.12, f - 0.15))
-        r1, r2 = uniform(rng, style.ramp_s), uniform(rng, style.ramp_s)
-        level, dur = _pulse_for_move(
-            f - target, lower_rate, uniform(rng, style.lower_level), r1, r2
-        )
-        f = float(target)
-        add("lower", dur, -level, r1, r2, rpm_rest, f)
+        move(uniform(rng, (base_fraction + 0.12, f - 0.15)), style.lower_level)
         hold()
-    r1, r2 = uniform(rng, style.ramp_s), uniform(rng, style.ramp_s)
-    level, dur = _pulse_for_move(
-        f - base_fraction, lower_rate, uniform(rng, style.lower_level), r1, r2
-    )
-    if base_fraction == 0.0:  # to the stop: keep the lever down a moment after reaching it
+    if base_fraction > 0.0:  # back to the carry height: aimed at, like a hold
+        move(base_fraction, style.lower_level)
+    else:  # onto the stop: open loop, the lever kept down a moment after reaching it
+        r1, r2 = uniform(rng, style.ramp_s), uniform(rng, style.ramp_s)
+        area = rates.move_area_s(f, 0.0, rpm_rest / high)
+        level, dur = _pulse_for_area(area, uniform(rng, style.lower_level), r1, r2)
         dur += uniform(rng, style.stop_overrun_s)
-    f = base_fraction
-    add("lower", dur, -level, r1, r2, rpm_rest, f)
-    add("rest", uniform(rng, style.rest_s) if rest_s is None else rest_s, f_end=f)
+        add("lower", dur, -level, r1, r2, rpm_rest, 0.0)
+        f = 0.0
+    add("rest", uniform(rng, style.rest_s) if rest_s is None else rest_s)
     return segs
 
 
@@ -221,14 +242,27 @@ def lift_schedule(
     base_fraction: float = 0.0,
     max_lifts: int | None = None,
     pad_to_s: float | None = None,
+    rates: LiftRates | None = None,
+    lift_targets: Sequence[float] | None = None,
 ) -> list[LiftSegment]:
     """Fill ``duration_s`` with whole lifts (each ends lowered to ``base_fraction``), then rest.
 
     ``base_fraction`` 0 lowers onto the lower stop; a carry fraction (0.1–0.2) is used while
-    driving. Raising speed follows the engine policy's raise rpm. With ``duration_s`` given at
+    driving. Pulses are sized with the machine's ``rates`` (default: its empty-bucket rates;
+    pass ``lib.sim.dynamics.lift_rates(machine, payload_kg)``) at the engine policy's rpm.
+    ``lift_targets``: every lift visits these boom fractions in order (up or down, each held,
+    no partial lowering or corrections) instead of drawn holds. With ``duration_s`` given at
     least one lift is always planned (shortened if needed); with ``duration_s=None`` exactly
     ``max_lifts`` lifts are planned and the last rest is stretched to ``pad_to_s`` if longer.
     """
+    if rates is None:
+        from lib.sim.dynamics import lift_rates
+
+        rates = lift_rates(machine, 0.0)
+    fixed: dict[str, Any] = {}
+    if lift_targets is not None:
+        fixed = {"targets": list(lift_targets), "allow_partial_lower": False}
+        fixed["allow_corrections"] = False
     if duration_s is None:
         if max_lifts is None or max_lifts < 1:
             raise ValueError("max_lifts must be >= 1 when duration_s is None")
@@ -243,12 +277,16 @@ def lift_schedule(
     lift = 0
     while max_lifts is None or lift < max_lifts:
         rpm_rest, rpm_raise = engine(lift)
-        cand = _plan_one_lift(machine, lift, base_fraction, style, rng, rpm_rest, rpm_raise)
+        cand = _plan_one_lift(
+            machine, lift, base_fraction, style, rng, rpm_rest, rpm_raise, rates, **fixed
+        )
         total = sum(s.duration_s for s in cand)
         if duration_s is not None and t + total + tail_min_s > duration_s:
             if lift > 0:
                 break
-            cand, t = _short_lift(machine, base_fraction, style, rng, rpm_rest, rpm_raise, lead)
+            cand, t = _short_lift(
+                machine, base_fraction, style, rng, rpm_rest, rpm_raise, rates, lead
+            )
             total = sum(s.duration_s for s in cand)
             segs[0].duration_s = t
             if t + total > duration_s:
@@ -273,6 +311,7 @@ def _short_lift(
     rng: np.random.Generator,
     rpm_rest: float,
     rpm_raise: float,
+    rates: LiftRates,
     lead_s: float,
 ) -> tuple[list[LiftSegment], float]:
     """A brisk lift to a moderate height for a short session; returns it and the lead time."""
@@ -293,6 +332,7 @@ def _short_lift(
         rng,
         rpm_rest,
         rpm_raise,
+        rates,
         targets=[target],
         allow_partial_lower=False,
         allow_corrections=False,
@@ -328,6 +368,22 @@ def lift_command(
         cmd[i0:i1] += seg.level * np.minimum(up, down)
     wobble = soft_limit(smooth_noise(n_steps, fs_hz, 0.5, wobble_rms, rng), 0.15)
     return np.clip(cmd * (1.0 + wobble), -1.0, 1.0)
+
+
+def lever_target(
+    machine: Machine, schedule: Sequence[LiftSegment], n_steps: int, fs_hz: float
+) -> np.ndarray:
+    """Per sample, the frame-relative boom angle the current closed-loop pulse aims at (NaN
+    outside them): what the simulator's operator loop eases the lever off against."""
+    t = time_axis(n_steps, fs_hz)
+    target = np.full(n_steps, np.nan)
+    for seg in schedule:
+        if not seg.closed_loop:
+            continue
+        i0 = int(np.searchsorted(t, seg.start_s))
+        i1 = int(np.searchsorted(t, seg.end_s))
+        target[i0:i1] = fraction_to_angle(machine, seg.fraction_end)
+    return target
 
 
 def schedule_rpm(schedule: Sequence[LiftSegment], n_steps: int, fs_hz: float) -> np.ndarray:
@@ -405,8 +461,10 @@ def schedule_records(machine: Machine, schedule: Sequence[LiftSegment]) -> list[
             "end_s": float(s.end_s),
             "level": float(s.level),
             "engine_rpm": float(s.engine_rpm),
+            "boom_fraction_start": float(s.fraction_start),
             "boom_fraction_end": float(s.fraction_end),
             "boom_angle_end_rad": fraction_to_angle(machine, s.fraction_end),
+            "closed_loop": bool(s.closed_loop),
         }
         for s in schedule
     ]

@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
+from lib.sim.dynamics import lift_rates
 from lib.sim.inputs import SessionInputs
 from lib.sim.operator import (
     ENGINE_RIPPLE_RPM,
@@ -33,6 +34,7 @@ from lib.sim.operator import (
     bucket_tilt,
     engine_speed,
     fraction_to_angle,
+    lever_target,
     lift_command,
     lift_schedule,
     schedule_records,
@@ -179,6 +181,7 @@ def _assemble(
     cog_shift_m: tuple[float, float] = (0.0, 0.0),
     max_lifts: int | None = None,
     pad_to_s: float | None = None,
+    lift_targets: Sequence[float] | None = None,
     wobble_rms: float | None = None,
     tilt_base_rad: float | None = None,
     tilt_adjust_p: float = 0.3,
@@ -199,11 +202,14 @@ def _assemble(
         base_fraction=base_fraction,
         max_lifts=max_lifts,
         pad_to_s=pad_to_s,
+        rates=lift_rates(machine, payload_kg),
+        lift_targets=lift_targets,
     )
     duration_s = schedule[-1].end_s
     n = n_samples(duration_s, fs_hz)
     wobble = uniform(rng, style.wobble_rms) if wobble_rms is None else wobble_rms
     cmd = lift_command(schedule, n, fs_hz, rng, wobble_rms=wobble)
+    target = lever_target(machine, schedule, n, fs_hz)
     speed, accel = vehicle_motion(events, n, fs_hz, rng)
     s = distance_m(speed, fs_hz)
     rpm = engine_speed(
@@ -253,6 +259,7 @@ def _assemble(
         payload_cog_height_shift_m=float(cog_shift_m[1]),
         initial_boom_angle_rad=initial,
         oil_temperature_c=float(oil),
+        lever_target_rad=target,
     )
     all_tags = [scenario, *tags, engine_mode, f"bss_{bss_mode}"]
     if bss.any() and bss_mode == "auto":
@@ -537,9 +544,14 @@ def distribution(
     )
 
 
-CALIBRATION_LEVER = 0.5  # slow, steady raise [L]
-CALIBRATION_TARGET_FRACTION = 0.92  # "near full height"
-CALIBRATION_HOLD_S = 6.0
+CALIBRATION_LEVER = (0.8, 0.8)  # a steady lever at working speed [L]
+# thesis 3.1.2: an empty and a known near-rated load, lifted through the weighing range; a field
+# calibration (US4919222's reference curves of pressure against boom position) lifts the load
+# across the range at working speed and holds it at a few heights reached from both directions:
+# a full raise to near the top, then down to three holds (from above), down to the stop, and up
+# to the same three holds (from below), then down [L]
+CALIBRATION_TARGETS = (0.92, 0.7, 0.45, 0.2, 0.0, 0.2, 0.45, 0.7)
+CALIBRATION_HOLD_S = 4.0
 CALIBRATION_REST_S = 3.0
 
 
@@ -557,18 +569,20 @@ def calibration(
     fs_hz: float = FS_HZ_DEFAULT,
     engine_speed_rpm: float | None = None,
 ) -> Scenario:
-    """Thesis 3.1.2's standard lift: from the lower stop, slowly (lever 0.5) to ~92 % of the
-    range, hold 6 s, lower to the stop. Flat ground, standing, fixed engine speed, BSS off,
-    bucket at the levelling reference, oil at 50 °C, steady lever. Identical for the empty
-    and the loaded lift except for the raise time. ``duration_s`` only pads the final rest.
+    """Thesis 3.1.2's calibration with one load: from the lower stop a full raise at working
+    speed (lever 0.8) to 92 % of the range, holds at 70, 45 and 20 % reached lowering, a pause
+    on the stop, the same holds reached raising, then down to the stop (``CALIBRATION_TARGETS``,
+    4 s holds). Flat ground, standing, fixed engine speed, BSS off, bucket at the levelling
+    reference, oil at 50 °C, steady lever. Identical for the empty and the loaded session but
+    for the hydraulics' speeds. ``duration_s`` only pads the final rest.
     """
     rng = np.random.default_rng(0) if rng is None else rng
     rpm = calibration_rpm(machine) if engine_speed_rpm is None else float(engine_speed_rpm)
     if not machine.low_idle_rpm <= rpm <= machine.high_idle_rpm:
         raise ValueError(f"engine_speed_rpm {rpm} outside the idle range of {machine.name}")
     style = OperatorStyle(
-        raise_level=(CALIBRATION_LEVER, CALIBRATION_LEVER),
-        lower_level=(0.6, 0.6),
+        raise_level=CALIBRATION_LEVER,
+        lower_level=CALIBRATION_LEVER,
         ramp_s=(0.5, 0.5),
         hold_s=(CALIBRATION_HOLD_S, CALIBRATION_HOLD_S),
         rest_s=(CALIBRATION_REST_S, CALIBRATION_REST_S),
@@ -577,7 +591,6 @@ def calibration(
         correction_p=0.0,
         wobble_rms=(0.0, 0.0),
         stop_overrun_s=(0.5, 0.5),
-        target=(CALIBRATION_TARGET_FRACTION - 1e-9, CALIBRATION_TARGET_FRACTION + 1e-9),
     )
     return _assemble(
         machine,
@@ -595,6 +608,7 @@ def calibration(
         road=False,
         max_lifts=1,
         pad_to_s=duration_s,
+        lift_targets=CALIBRATION_TARGETS,
         wobble_rms=0.0,
         tilt_base_rad=0.0,
         tilt_adjust_p=0.0,

@@ -43,10 +43,12 @@ Modelling choices (documented because downstream stages see their fingerprints):
 * **Sensor filter.** A first-order low-pass (``filter_tau_s``, configurable 10-100 ms [H])
   on angle, rate and acceleration outputs; the angular acceleration is computed on the sensor
   as the backward difference of its filtered gyro between consecutive output samples.
-* **Pressure transducer.** Rise-time first-order lag (tau = rise time / 2.2), per-session
-  offset and gain error (accuracy class), a bow-shaped non-linearity, zero drift with oil
-  temperature, slow repeatability wander, a play-type hysteresis on the sampled output, then
-  white electronic noise (0.2 bar per sample) and output saturation.
+* **Pressure transducer.** Rise-time first-order lag (tau = rise time / 2.2), offset and gain
+  error (accuracy class), a bow-shaped non-linearity, zero drift with oil temperature, slow
+  repeatability wander, a play-type hysteresis on the sampled output, then white electronic
+  noise (0.2 bar per sample) and output saturation. Offset, gain, non-linearity, hysteresis and
+  the drift coefficient belong to the installed transducer: with an installation seed they are
+  the same in every session of a machine (``INSTALLATION_FIELDS``), as is an IMU's mounting.
 
 Units: the streams carry the DBC's physical units (deg, deg/s, deg/s^2, m/s^2, kPa, degC,
 rpm) so that ``lib.sim.encoding`` only quantises; names say so.
@@ -204,6 +206,24 @@ class PressureState:
     hysteresis_pa: float  # full play width (raise vs lower difference)
     zero_drift_pa_per_k: float
     temp_offset_k: float  # sensor body vs oil temperature
+
+
+# what belongs to the installed sensor, not to the session (``SensorSuite.draw_states``)
+INSTALLATION_FIELDS: dict[type, tuple[str, ...]] = {
+    ImuState: (
+        "pitch_mount_bias_rad",
+        "roll_mount_bias_rad",
+        "gyro_noise_rad_s_rthz",
+        "accel_noise_m_s2_rthz",
+    ),
+    PressureState: (
+        "offset_pa",
+        "gain_error",
+        "nonlinearity_pa",
+        "hysteresis_pa",
+        "zero_drift_pa_per_k",
+    ),
+}
 
 
 @dataclass(frozen=True)
@@ -601,8 +621,17 @@ class SensorSuite:
         """A suite with some top-level config fields replaced."""
         return SensorSuite(replace(self.config, **changes))
 
-    def draw_states(self, seed: int) -> dict[str, ImuState | PressureState | ClockState]:
-        """The per-session random state of every source (deterministic in the seed)."""
+    def draw_states(
+        self, seed: int, installation_seed: int | None = None
+    ) -> dict[str, ImuState | PressureState | ClockState]:
+        """The per-session random state of every source (deterministic in the seeds).
+
+        With ``installation_seed`` (one per machine), what belongs to the installed sensor is
+        drawn from it and shared by all of the machine's sessions (``INSTALLATION_FIELDS``: a
+        transducer's offset, gain error, non-linearity, hysteresis and drift coefficient; an
+        IMU's mounting misalignment and noise densities), as on a real machine whose sensors a
+        calibration session characterises once; turn-on biases, clocks, temperature offsets
+        and noise stay per session. Without it every session draws its own sensors."""
         c = self.config
         states: dict[str, ImuState | PressureState | ClockState] = {}
         for name in IMUS:
@@ -612,6 +641,11 @@ class SensorSuite:
         states[ENGINE_ECU] = _draw_clock(
             _rngs(seed, ENGINE_ECU)[0], 1.0 / c.engine.eec1_rate_hz, c.bus
         )
+        if installation_seed is not None:
+            installed = self.draw_states(installation_seed)
+            for name, state in states.items():
+                keep = INSTALLATION_FIELDS.get(type(state), ())
+                states[name] = replace(state, **{f: getattr(installed[name], f) for f in keep})
         return states
 
     def simulate(
@@ -619,12 +653,14 @@ class SensorSuite:
         truth: Mapping[str, np.ndarray],
         seed: int,
         oil_temp_c: float | np.ndarray | None = None,
+        installation_seed: int | None = None,
     ) -> SuiteOutput:
-        """All streams of one session. ``oil_temp_c`` defaults to truth["oil_temperature_c"]."""
+        """All streams of one session. ``oil_temp_c`` defaults to truth["oil_temperature_c"];
+        ``installation_seed``: the machine's installed sensors (``draw_states``)."""
         c = self.config
         bus = c.bus
         t = np.asarray(truth["t_s"], dtype=float)
-        states = self.draw_states(seed)
+        states = self.draw_states(seed, installation_seed)
         streams: list[MessageStream] = []
 
         for name in IMUS:

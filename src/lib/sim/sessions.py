@@ -137,6 +137,15 @@ def plan_sessions(config: FleetConfig, seed: int) -> list[planning.SessionPlan]:
     return plans
 
 
+def installation_seeds(machines: Sequence[str], seed: int) -> dict[str, int]:
+    """Per machine, the seed of its installed sensors (``sensors.SensorSuite.draw_states``):
+    keyed by the machine's name, so the same sensors serve all of its sessions."""
+    return {
+        name: int(planning.machine_seed_sequence(seed, f"{name}/sensors").generate_state(1)[0])
+        for name in machines
+    }
+
+
 def start_epochs_s(plans: Sequence[planning.SessionPlan]) -> dict[str, float]:
     """Deterministic wall-clock start of each log: machines one after another, sessions in order."""
     starts: dict[str, float] = {}
@@ -181,6 +190,47 @@ class _BatchJob:
     raw_dir: Path
     truth_dir: Path
     starts: dict[str, float]
+    installation_seeds: dict[str, int] = field(default_factory=dict)
+
+
+MIN_PLANNED_TRAVEL_FRACTION = 0.05  # pulses shorter than this (corrections) are not counted
+TRAVEL_SETTLE_S = 0.3  # the boom's travel is read this long after the lever pulse ends
+
+
+def raise_travel_rad(
+    machine: fleet.Machine, schedule: Sequence[Mapping[str, Any]], truth: Mapping[str, np.ndarray]
+) -> tuple[float, float]:
+    """Planned and delivered boom travel (rad) summed over a session's raise pulses.
+
+    Per pulse: planned = its target angle - the boom's true angle when the pulse starts;
+    delivered = the true angle ``TRAVEL_SETTLE_S`` after it ends - that start angle. Pulses that
+    plan less than ``MIN_PLANNED_TRAVEL_FRACTION`` of the range are left out. A check that the
+    operator's plan and the hydraulics agree (the planner asks for what the machine delivers).
+    """
+    t, angle = np.asarray(truth["t_s"]), np.asarray(truth["boom_angle_rad"])
+    span = machine.boom_angle_max_rad - machine.boom_angle_min_rad
+    planned = delivered = 0.0
+    for seg in schedule:
+        if seg["kind"] != "raise":
+            continue
+        start = float(np.interp(seg["start_s"], t, angle))
+        wanted = float(seg["boom_angle_end_rad"]) - start
+        if wanted < MIN_PLANNED_TRAVEL_FRACTION * span:
+            continue
+        planned += wanted
+        delivered += float(np.interp(seg["end_s"] + TRAVEL_SETTLE_S, t, angle)) - start
+    return planned, delivered
+
+
+def travel_ratios(manifest: pd.DataFrame, machines: Sequence[str]) -> dict[str, float]:
+    """Delivered / planned raise travel per machine over all its sessions (0.9-1.1: the plan
+    and the hydraulics agree)."""
+    sums = manifest.groupby("machine")[["planned_travel_rad", "delivered_travel_rad"]].sum()
+    return {
+        name: float(sums.loc[name, "delivered_travel_rad"] / sums.loc[name, "planned_travel_rad"])
+        for name in machines
+        if name in sums.index and sums.loc[name, "planned_travel_rad"] > 0
+    }
 
 
 def _run_batch(job: _BatchJob) -> list[dict[str, Any]]:
@@ -196,7 +246,12 @@ def _run_batch(job: _BatchJob) -> list[dict[str, Any]]:
     database = encoding.build_database()
     rows = []
     for plan, truth in zip(job.plans, truths, strict=True):
-        output = suite.simulate(truth, seed=plan.seed, oil_temp_c=plan.inputs.oil_temperature_c)
+        output = suite.simulate(
+            truth,
+            seed=plan.seed,
+            oil_temp_c=plan.inputs.oil_temperature_c,
+            installation_seed=job.installation_seeds.get(plan.machine),
+        )
         frames = encoding.encode_streams(
             output.streams, database, start_epoch_s=job.starts[plan.log_id]
         )
@@ -204,6 +259,8 @@ def _run_batch(job: _BatchJob) -> list[dict[str, Any]]:
         bus.write_log(log_path, frames)
         truth_path = job.truth_dir / f"{plan.log_id}.parquet"
         truth_table(truth, config.out_hz, config.truth_hz).to_parquet(truth_path, index=False)
+        machine = fleet.get_machine(plan.machine)
+        planned, delivered = raise_travel_rad(machine, plan.extra.get("schedule", []), truth)
         rows.append(
             {
                 "log_id": plan.log_id,
@@ -218,6 +275,8 @@ def _run_batch(job: _BatchJob) -> list[dict[str, Any]]:
                 "duration_s": round(plan.inputs.duration_s, 3),
                 "start_epoch_s": job.starts[plan.log_id],
                 "n_frames": int(frames.timestamp_us.shape[0]),
+                "planned_travel_rad": planned,
+                "delivered_travel_rad": delivered,
             }
         )
     return rows
@@ -315,8 +374,9 @@ def generate(
     truth_dir.mkdir(parents=True)
     plans = plan_sessions(config, seed)
     starts = start_epochs_s(plans)
+    installed = installation_seeds(config.machines, seed)
     jobs = [
-        _BatchJob(batch, config, raw_dir, truth_dir, starts)
+        _BatchJob(batch, config, raw_dir, truth_dir, starts, installed)
         for batch in batches(plans, config.batch_size, config.workers)
     ]
     simulated_s = float(sum(p.inputs.duration_s for p in plans))
