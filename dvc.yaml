@@ -11,6 +11,7 @@ stages:
       - notebooks/00_simulate.ipynb
       - src/lib/__init__.py
       - src/lib/bus.py
+      - src/lib/cluster.py
       - src/lib/figures.py
       - src/lib/headlines.py
       - src/lib/paths.py
@@ -21,6 +22,7 @@ stages:
       - src/lib/sim/fleet.py
       - src/lib/sim/friction.py
       - src/lib/sim/inputs.py
+      - src/lib/sim/kernel.py
       - src/lib/sim/operator.py
       - src/lib/sim/planning.py
       - src/lib/sim/scenarios.py
@@ -32,6 +34,7 @@ stages:
       - src/lib/thesis.py
     params:
       - seed
+      - cluster
       - simulate
     outs:
       - data/raw
@@ -56,6 +59,7 @@ stages:
       - notebooks/01_decode.ipynb
       - src/lib/__init__.py
       - src/lib/bus.py
+      - src/lib/cluster.py
       - src/lib/decode.py
       - src/lib/figures.py
       - src/lib/headlines.py
@@ -64,6 +68,7 @@ stages:
       - src/lib/stage.py
       - ${decode.raw_dir}
     params:
+      - cluster
       - decode
     outs:
       - data/decoded
@@ -88,6 +93,7 @@ stages:
       - src/lib/__init__.py
       - src/lib/autocorrelation.py
       - src/lib/bus.py
+      - src/lib/cluster.py
       - src/lib/datasets.py
       - src/lib/decode.py
       - src/lib/figures.py
@@ -123,6 +129,7 @@ stages:
       - notebooks/03_feature_importance.ipynb
       - src/lib/__init__.py
       - src/lib/bus.py
+      - src/lib/cluster.py
       - src/lib/datasets.py
       - src/lib/decode.py
       - src/lib/figures.py
@@ -165,6 +172,7 @@ stages:
       - notebooks/04_mechanical.ipynb
       - src/lib/__init__.py
       - src/lib/bus.py
+      - src/lib/cluster.py
       - src/lib/datasets.py
       - src/lib/decode.py
       - src/lib/figures.py
@@ -210,6 +218,7 @@ stages:
       - src/lib/artifacts.py
       - src/lib/baselines.py
       - src/lib/bus.py
+      - src/lib/cluster.py
       - src/lib/datasets.py
       - src/lib/decode.py
       - src/lib/evaluation.py
@@ -264,6 +273,7 @@ stages:
       - src/lib/artifacts.py
       - src/lib/baselines.py
       - src/lib/bus.py
+      - src/lib/cluster.py
       - src/lib/datasets.py
       - src/lib/decode.py
       - src/lib/evaluation.py
@@ -327,6 +337,7 @@ stages:
       - src/lib/artifacts.py
       - src/lib/baselines.py
       - src/lib/bus.py
+      - src/lib/cluster.py
       - src/lib/datasets.py
       - src/lib/decode.py
       - src/lib/evaluation.py

@@ -3,6 +3,9 @@
 profile: default
 seed: 20240611
 threads: 2 # torch CPU threads of the model stages (the 2-core reference machine)
+cluster: # where simulate's session batches and decode's logs run (lib.cluster, Dask distributed)
+  workers: 2 # local Dask worker processes (1: everything in the notebook's own process)
+  scheduler: null # or a running Dask scheduler, e.g. tcp://10.0.0.5:8786 (README "Scale-out")
 
 windows: # the 20-step windows every model stage uses (thesis 3.5.2)
   length: 20
@@ -41,8 +44,7 @@ simulate:
   out_hz: 250.0 # truth handed to the sensor models
   truth_hz: 40.0 # ground-truth files (data/truth), read by no later stage
   log_suffix: .log # .log (candump -l), .log.gz, .asc or .blf
-  batch_size: 64 # at most this many sessions integrated together (vectorized)
-  workers: 2 # parallel processes
+  batch_size: 16 # sessions per task (one kernel call); small tasks keep the workers evenly busy
   frame_loss_rate: 1.0e-4 # CAN frames that never reach the logger
 
 decode:

@@ -1,5 +1,7 @@
 # Thesis profile: the thesis's scale (about 2 h of logs per machine, full model widths,
 # stride 1). Meant for a machine with a GPU and many cores; hours of CPU time otherwise.
+cluster:
+  workers: 8
 windows:
   stride: 1
 simulate:
@@ -8,7 +10,6 @@ simulate:
   session_s: [180.0, 600.0]
   n_payloads: 22
   n_payloads_overrides: {L120H: 46}
-  workers: 8
   step_hz: 1000.0
 feature_importance:
   train_seeds: [0, 1, 2]

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import functools
 import gzip
+import io
 import math
 from pathlib import Path
 
+import can
 import cantools
 import numpy as np
 import pandas as pd
@@ -332,6 +334,73 @@ def test_reader_property_corrupted_text(tmp_path: Path, ops: list) -> None:
         assert (int(frames.timestamp_us[i]), int(frames.can_id[i]), bytes(frames.data[i])) in kept
 
 
+# printable ASCII, space and tab: python-can's str.split() also splits on \x1c-\x1f and \x85,
+# which candump never writes and this reader does not take for separators (the other property
+# test feeds it arbitrary bytes)
+_PRINTABLE = [9, *range(32, 127)]
+
+
+def _python_can_line(line: bytes) -> tuple[int, int, bytes, bool] | None:
+    """python-can's reading of one candump line: an 8-byte data frame, or None (it refuses the
+    line, or reads an error/remote/FD frame or another length)."""
+    try:
+        text = line.decode("ascii")
+        messages = list(can.CanutilsLogReader(io.StringIO(text + "\n")))
+    except Exception:  # python-can raises many types on junk: not a frame for it
+        return None
+    if len(messages) != 1:
+        return None
+    m = messages[0]
+    if m.is_error_frame or m.is_remote_frame or m.is_fd or len(m.data) != 8:
+        return None
+    return round(m.timestamp * 1e6), m.arbitration_id, bytes(m.data), m.is_extended_id
+
+
+@settings(
+    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    ops=st.lists(
+        st.tuples(
+            st.integers(0, 2),
+            st.integers(0, 10**6),
+            st.integers(0, 80),
+            st.lists(st.sampled_from(_PRINTABLE), min_size=1, max_size=6).map(bytes),
+        ),
+        max_size=8,
+    )
+)
+def test_fast_parser_keeps_only_what_python_can_reads_the_same(ops: list) -> None:
+    """The compiled parser against python-can on corrupted text, line by line: every frame it
+    keeps is a line python-can reads as the same 8-byte frame (id, data and id kind byte for
+    byte; the time to the microsecond, python-can rounding a float). It may refuse more (it is
+    stricter: python-can's ``int(x, 16)`` takes ``_`` and spaces), never keep other bytes."""
+    frames = session_frames().take(slice(0, 120))
+    lines, _ = _mutate(candump_lines(frames), ops)
+    text = b"".join(lines)
+    try:
+        got, _ = bus.parse_candump(text)
+    except bus.LogParseError:
+        return
+    reference = [_python_can_line(line) for line in text.split(b"\n")]
+    kept = zip(
+        got.timestamp_us.tolist(),
+        got.can_id.tolist(),
+        map(bytes, got.data),
+        got.extended.tolist(),
+        strict=True,
+    )
+    position = 0
+    for t_us, can_id, data, extended in kept:  # in file order: a subsequence of the lines
+        while position < len(reference):
+            ref = reference[position]
+            position += 1
+            if ref is not None and ref[1:] == (can_id, data, extended) and abs(ref[0] - t_us) <= 1:
+                break
+        else:
+            raise AssertionError(f"kept frame not read so by python-can: {t_us} {can_id:x} {data}")
+
+
 def test_not_a_log_raises_with_file_and_line(tmp_path: Path) -> None:
     text = tmp_path / "notes.log"
     text.write_text("hello\nthis is a README\n")
@@ -523,7 +592,6 @@ def test_decode_dataset_writes_index_and_bad_frames_and_clears_stale(tmp_path) -
             "session_s": [30.0, 40.0],
             "n_payloads": 2,
             "include_fig34": False,
-            "workers": 1,
         }
     )
     sessions.generate(config, 2, raw, tmp_path / "truth", progress=None)

@@ -6,11 +6,13 @@ import hashlib
 from pathlib import Path
 
 import can
+import numpy as np
 import pandas as pd
 import pytest
 import yaml
 
-from lib.sim import fleet, sessions
+from lib import cluster
+from lib.sim import fleet, planning, sessions
 
 TINY = {
     "machines": ["L60H"],
@@ -18,7 +20,6 @@ TINY = {
     "session_s": [30.0, 40.0],
     "n_payloads": 2,
     "include_fig34": False,
-    "workers": 1,
     "batch_size": 4,
 }
 
@@ -48,8 +49,10 @@ def test_config_errors_name_the_parameter() -> None:
         sessions.FleetConfig.from_params({**TINY, "hours_overrides": {"L120H": 1.0}})
     with pytest.raises(ValueError, match="typo"):
         sessions.FleetConfig.from_params({**TINY, "typo": 1})
-    with pytest.raises(ValueError, match="workers"):
-        sessions.FleetConfig.from_params({**TINY, "workers": 0})
+    with pytest.raises(ValueError, match="batch_size"):
+        sessions.FleetConfig.from_params({**TINY, "batch_size": 0})
+    with pytest.raises(ValueError, match="unknown simulate parameters"):
+        sessions.FleetConfig.from_params({**TINY, "workers": 2})  # the cluster section's now
 
 
 def test_outputs_are_complete_and_consistent(generated) -> None:
@@ -72,9 +75,11 @@ def test_outputs_are_complete_and_consistent(generated) -> None:
 
 
 def test_same_seed_same_bytes_and_parallel_equals_serial(generated, tmp_path) -> None:
+    """A local two-worker Dask cluster, other batches: the same files as one process."""
     root, _ = generated
-    config = sessions.FleetConfig.from_params({**TINY, "workers": 2, "batch_size": 1})
-    sessions.generate(config, 5, tmp_path / "raw", tmp_path / "truth", progress=None)
+    config = sessions.FleetConfig.from_params({**TINY, "batch_size": 1})
+    two = cluster.ClusterConfig(workers=2)
+    sessions.generate(config, 5, tmp_path / "raw", tmp_path / "truth", None, two)
     assert _digest(tmp_path / "raw") == _digest(root / "raw")
     assert _digest(tmp_path / "truth") == _digest(root / "truth")
 
@@ -154,3 +159,26 @@ def test_stage_summaries_of_a_generation(generated) -> None:
     assert metrics["machines"] == {"L60H": len(manifest)} and metrics["logs"] == len(manifest)
     assert metrics["frames"] == int(manifest.n_frames.sum())
     assert metrics["hours"] == pytest.approx(report.simulated_s / 3600)
+
+
+def test_lazy_plans_materialize_to_the_eager_plans() -> None:
+    """A cluster task gets a recipe, not arrays: rebuilt, it is the planner's session exactly
+    (inputs, tags, extras), and its length is known before it is built."""
+    config = sessions.FleetConfig.from_params(
+        {**TINY, "machines": ["L60H", "L120H"], "hours_per_machine": 0.1, "include_fig34": True}
+    )
+    eager = sessions.plan_sessions(config, 11)
+    lazy = sessions.plan_sessions(config, 11, lazy=True)
+    assert [p.log_id for p in lazy] == [p.log_id for p in eager]
+    assert any(p.inputs is None for p in lazy)
+    for e, plan in zip(eager, lazy, strict=True):
+        assert plan.n_steps == e.inputs.n_steps and plan.duration_s == e.inputs.duration_s
+        built = planning.materialize(plan)
+        assert (built.tags, built.seed, built.weighbridge_payload_kg) == (
+            e.tags,
+            e.seed,
+            e.weighbridge_payload_kg,
+        )
+        assert built.extra.keys() == e.extra.keys()
+        for name, value in vars(e.inputs).items():
+            np.testing.assert_array_equal(getattr(built.inputs, name), value, err_msg=name)

@@ -127,17 +127,19 @@ def test_nothing_outside_the_simulator_imports_it(path: Path) -> None:
     assert not sim, f"{path.name} imports the simulator ({sim}); only stage 00 may"
 
 
-@pytest.mark.parametrize("name", ["bus.py", "manifest.py"])
+@pytest.mark.parametrize("name", ["bus.py", "manifest.py", "cluster.py"])
 def test_bus_and_raw_tables_import_nothing_of_lib(name: str) -> None:
     assert _direct_imports(LIB / name) == set()
 
 
 def test_decode_depends_on_the_bus_and_its_raw_tables_alone() -> None:
-    """Decode reads logs (lib.bus) and the raw folder's tables (lib.manifest), nothing else."""
+    """Decode reads logs (lib.bus) and the raw folder's tables (lib.manifest), and runs its
+    tasks where lib.cluster says; nothing else."""
     closure = _rel(sd.import_closure("import lib.decode", ROOT), ROOT)
     assert closure == {
         "src/lib/__init__.py",
         "src/lib/decode.py",
         "src/lib/bus.py",
+        "src/lib/cluster.py",
         "src/lib/manifest.py",
     }

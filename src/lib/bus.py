@@ -45,6 +45,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import can
+import numba
 import numpy as np
 from can.io.blf import BLFParseError
 
@@ -318,6 +319,71 @@ def _parse_line_slow(line: bytes) -> tuple[str, tuple[int, int, bytes, bool] | N
     return "ok", (t_us, cid & CAN_EFF_MASK, bytes.fromhex(data.decode()), extended)
 
 
+@numba.njit(cache=True, nogil=True)
+def _parse_fixed_lines(
+    arr: np.ndarray, starts: np.ndarray, dot: int, close: int, hash_: int, has_dir: bool
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Compiled per-line loop behind ``_fast_group``: the checks and fields of one layout.
+
+    One pass over each line's bytes, no temporaries (the numpy version of the same checks cost
+    ~0.6 us per frame in strided column operations, most of decode's time).
+    """
+    n = starts.size
+    ok = np.zeros(n, dtype=np.bool_)
+    t_us = np.zeros(n, dtype=np.int64)
+    cid_out = np.zeros(n, dtype=np.uint32)
+    data = np.zeros((n, 8), dtype=np.uint8)
+    n_frac = close - dot - 1
+    for r in range(n):
+        s = starts[r]
+        good = arr[s] == 40 and arr[s + dot] == 46 and arr[s + close] == 41
+        good = good and arr[s + close + 1] == 32 and arr[s + hash_ - 9] == 32
+        good = good and arr[s + hash_] == 35
+        sec = np.int64(0)
+        for j in range(1, dot):
+            d = np.int64(arr[s + j]) - 48
+            if d < 0 or d > 9:
+                good = False
+            sec = sec * 10 + d
+        frac = np.int64(0)
+        for j in range(dot + 1, close):
+            d = np.int64(arr[s + j]) - 48
+            if d < 0 or d > 9:
+                good = False
+            frac = frac * 10 + d
+        for j in range(close + 2, hash_ - 9):
+            c = arr[s + j]
+            if c <= 32 or c >= 127:
+                good = False
+        cid = np.uint32(0)
+        for j in range(hash_ - 8, hash_):
+            h = _HEX_LUT[arr[s + j]]
+            if h > 15:
+                good = False
+            cid = (cid << np.uint32(4)) | np.uint32(h & 15)
+        for k in range(8):
+            hi = _HEX_LUT[arr[s + hash_ + 1 + 2 * k]]
+            lo = _HEX_LUT[arr[s + hash_ + 2 + 2 * k]]
+            if hi > 15 or lo > 15:
+                good = False
+            data[r, k] = ((hi & 15) << 4) | (lo & 15)
+        if has_dir:
+            c = arr[s + hash_ + 18]
+            if arr[s + hash_ + 17] != 32 or not (c == 82 or c == 84 or c == 114 or c == 116):
+                good = False  # 'R', 'T', 'r', 't'
+        if n_frac <= 6:
+            usec = frac * 10 ** (6 - n_frac)
+        else:
+            scale = np.int64(10) ** n_frac
+            usec = (frac * 1_000_000 + scale // 2) // scale
+        if cid & np.uint32(CAN_ERR_FLAG):
+            good = False  # error frames go to the slow path, which classifies them
+        ok[r] = good
+        t_us[r] = sec * 1_000_000 + usec
+        cid_out[r] = cid & np.uint32(CAN_EFF_MASK)
+    return ok, t_us, cid_out, data
+
+
 def _fast_group(arr: np.ndarray, starts: np.ndarray, length: int, template: bytes) -> tuple:
     """Vectorized parse of lines of one length laid out like ``template`` (a valid 8-byte line).
 
@@ -327,40 +393,14 @@ def _fast_group(arr: np.ndarray, starts: np.ndarray, length: int, template: byte
     close = template.index(b")")
     dot = template.index(b".")
     hash_ = template.index(b"#")
-    rows = arr[starts[:, None] + np.arange(length)]
     if dot - 1 > MAX_SECONDS_DIGITS:  # would overflow int64 seconds: the slow path counts it
-        n = rows.shape[0]
+        n = starts.shape[0]
         empty = np.zeros(n, np.int64), np.zeros(n, np.uint32), np.zeros((n, 8), np.uint8)
         return (np.zeros(n, dtype=bool), *empty)
-    ok = (rows[:, 0] == ord("(")) & (rows[:, dot] == ord(".")) & (rows[:, close] == ord(")"))
-    ok &= (rows[:, close + 1] == ord(" ")) & (rows[:, hash_ - 9] == ord(" "))
-    ok &= rows[:, hash_] == ord("#")
-    digits_sec = rows[:, 1:dot].astype(np.int64) - 48
-    digits_frac = rows[:, dot + 1 : close].astype(np.int64) - 48
-    ok &= ((digits_sec >= 0) & (digits_sec <= 9)).all(axis=1)
-    ok &= ((digits_frac >= 0) & (digits_frac <= 9)).all(axis=1)
-    chan = rows[:, close + 2 : hash_ - 9]
-    ok &= ((chan > 32) & (chan < 127)).all(axis=1)
-    nib_id = _HEX_LUT[rows[:, hash_ - 8 : hash_]]
-    nib_data = _HEX_LUT[rows[:, hash_ + 1 : hash_ + 17]]
-    ok &= (nib_id < 16).all(axis=1) & (nib_data < 16).all(axis=1)
-    if length > hash_ + 17:
-        ok &= rows[:, hash_ + 17] == ord(" ")
-        ok &= np.isin(rows[:, hash_ + 18], np.frombuffer(b"RTrt", np.uint8))
-    sec = digits_sec @ (10 ** np.arange(dot - 2, -1, -1, dtype=np.int64))
-    n_frac = close - dot - 1
-    frac = digits_frac @ (10 ** np.arange(n_frac - 1, -1, -1, dtype=np.int64))
-    if n_frac <= 6:
-        usec = frac * 10 ** (6 - n_frac)
-    else:
-        usec = (frac * 10**6 + 10**n_frac // 2) // 10**n_frac
-    cid = (nib_id.astype(np.uint32) << (4 * np.arange(7, -1, -1, dtype=np.uint32))).sum(
-        axis=1, dtype=np.uint32
+    has_dir = length > hash_ + 17
+    return _parse_fixed_lines(
+        arr, np.ascontiguousarray(starts, np.int64), dot, close, hash_, has_dir
     )
-    data = (nib_data[:, 0::2] << 4) | nib_data[:, 1::2]
-    err = (cid & np.uint32(CAN_ERR_FLAG)) != 0
-    ok &= ~err  # error frames go to the slow path, which classifies them
-    return ok, sec * 1_000_000 + usec, cid & np.uint32(CAN_EFF_MASK), data.astype(np.uint8)
 
 
 def _first_template(buf: bytes, starts: np.ndarray, ends: np.ndarray, idx: np.ndarray) -> bytes:
@@ -371,6 +411,17 @@ def _first_template(buf: bytes, starts: np.ndarray, ends: np.ndarray, idx: np.nd
         if outcome == "ok" and line == line.strip() and line.count(b" ") in (2, 3):
             return line
     return b""
+
+
+def _length_counts(lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct non-zero line lengths and how often each occurs (``np.unique``'s answer,
+    by counting when the lines are short, as every candump line is)."""
+    positive = lengths[lengths > 0]
+    if positive.size and int(positive.max()) <= 4096:
+        tally = np.bincount(positive)
+        values = np.flatnonzero(tally)
+        return values, tally[values]
+    return np.unique(positive, return_counts=True)
 
 
 def parse_candump(buf: bytes, name: str = "<bytes>") -> tuple[Frames, BadFrames]:
@@ -393,7 +444,7 @@ def parse_candump(buf: bytes, name: str = "<bytes>") -> tuple[Frames, BadFrames]
     bad = BadFrames(lines=n_lines)
     done = np.zeros(n_lines, dtype=bool)
     t_parts, id_parts, data_parts, line_parts, ext_parts = [], [], [], [], []
-    values, counts = np.unique(lengths[lengths > 0], return_counts=True)
+    values, counts = _length_counts(lengths)
     for length in values[np.argsort(-counts)][:4]:
         idx = np.flatnonzero(lengths == length)
         if idx.size < 64:
@@ -439,13 +490,14 @@ def parse_candump(buf: bytes, name: str = "<bytes>") -> tuple[Frames, BadFrames]
         where = first_bad or "line 1: empty file"
         raise LogParseError(f"{name}: not a candump log, no CAN frame found ({where})")
     line_no = np.concatenate(line_parts)
-    order = np.argsort(line_no, kind="stable")  # back to file order
     frames = Frames(
-        np.concatenate(t_parts)[order],
-        np.concatenate(id_parts)[order],
-        np.concatenate(data_parts)[order],
-        np.concatenate(ext_parts)[order],
+        np.concatenate(t_parts),
+        np.concatenate(id_parts),
+        np.concatenate(data_parts),
+        np.concatenate(ext_parts),
     )
+    if line_no.size > 1 and (np.diff(line_no) < 0).any():
+        frames = frames.take(np.argsort(line_no, kind="stable"))  # back to file order
     bad.frames = len(frames)
     unparseable = bad["truncated_line"] + bad["bad_hex"]
     if unparseable > MAX_UNPARSEABLE_FRACTION * (n_lines - bad.blank_lines):
@@ -671,14 +723,17 @@ def repair_time(frames: Frames, bad: BadFrames, max_jump_s: float) -> Frames:
     outliers = _time_excursions(frames.timestamp_us, jump_us)
     keep[outliers] = False
     bad.add("time_outlier", outliers.size)
-    frames = frames.take(np.flatnonzero(keep))
+    if outliers.size:
+        frames = frames.take(np.flatnonzero(keep))
     keep = np.ones(len(frames), dtype=bool)
-    for start, stop, resume_us in _backward_runs(frames.timestamp_us, jump_us):
+    runs = _backward_runs(frames.timestamp_us, jump_us)
+    for start, stop, resume_us in runs:
         keep[start:stop] = False
         bad.add("clock_jump_frames", stop - start)
         bad.add("clock_jumps")
         bad.breaks_s.append(resume_us / 1e6)
-    frames = frames.take(np.flatnonzero(keep))
+    if runs:
+        frames = frames.take(np.flatnonzero(keep))
     t = frames.timestamp_us
     if t.size > 1:
         backwards = int((t[1:] < np.maximum.accumulate(t)[:-1]).sum())
@@ -691,10 +746,20 @@ def repair_time(frames: Frames, bad: BadFrames, max_jump_s: float) -> Frames:
 
 
 def _drop_duplicate_times(frames: Frames, bad: BadFrames) -> Frames:
-    """Keep the first frame of each (id, timestamp); count the others as ``duplicate_time``."""
+    """Keep the first frame of each (id, timestamp); count the others as ``duplicate_time``.
+
+    ``frames`` is time-sorted, so a duplicate shares its stamp with its neighbour: only the
+    frames in runs of one stamp are searched (none, in a healthy log).
+    """
     if len(frames) < 2:
         return frames
-    order = np.lexsort((frames.timestamp_us, frames.can_id))
+    t = frames.timestamp_us
+    tied = np.flatnonzero(t[1:] == t[:-1])
+    if not tied.size:
+        return frames
+    candidates = np.unique(np.concatenate([tied, tied + 1]))
+    sub = np.lexsort((t[candidates], frames.can_id[candidates]))
+    order = candidates[sub]
     same = (np.diff(frames.can_id[order].astype(np.int64)) == 0) & (
         np.diff(frames.timestamp_us[order]) == 0
     )
@@ -738,6 +803,91 @@ _HEX = np.frombuffer(b"0123456789ABCDEF", dtype=np.uint8)
 _DIGITS = np.frombuffer(b"0123456789", dtype=np.uint8)
 
 
+def _text_table(table: np.ndarray, dtype: type[np.unsignedinteger]) -> np.ndarray:
+    """Rows of ASCII bytes (k, itemsize) as one native ``dtype`` value each: writing the value
+    into a line writes the row's text (its bytes in memory are the text), whatever the host's
+    byte order."""
+    return np.ascontiguousarray(table, dtype=np.uint8).view(dtype).ravel()
+
+
+def _decimal_digits(n_values: int, n_digits: int) -> np.ndarray:
+    """(n_values, n_digits) ASCII digits of 0 .. n_values - 1, zero-padded."""
+    powers = 10 ** np.arange(n_digits - 1, -1, -1)
+    return _DIGITS[(np.arange(n_values)[:, None] // powers) % 10]
+
+
+_HEX_BYTE = _HEX[(np.arange(256)[:, None] >> np.array([4, 0])) & 0xF]  # (256, 2): "00".."FF"
+_U16 = np.arange(1 << 16)
+_U16_NATIVE_BYTES = _U16.astype(np.uint16).view(np.uint8).reshape(-1, 2)  # in memory order
+# a 16-bit value -> its 4 hex digits; two payload bytes (as one native uint16) -> their 4
+_HEX4_OF_U16 = _text_table(np.hstack([_HEX_BYTE[_U16 >> 8], _HEX_BYTE[_U16 & 0xFF]]), np.uint32)
+_HEX4_OF_BYTE_PAIR = _text_table(_HEX_BYTE[_U16_NATIVE_BYTES].reshape(-1, 4), np.uint32)
+_DEC2 = _text_table(_decimal_digits(100, 2), np.uint16)
+_DEC4 = _text_table(_decimal_digits(10_000, 4), np.uint32)
+
+
+def _column(lines: np.ndarray, offset: int, dtype: type[np.unsignedinteger]) -> np.ndarray:
+    """A writable view of one ``dtype`` value at byte ``offset`` of every line (unaligned)."""
+    n, width = lines.shape
+    return np.ndarray((n,), dtype=dtype, buffer=lines, offset=offset, strides=(width,))
+
+
+def _candump_text(frames: Frames, channel: str, direction: str | None) -> np.ndarray:
+    """The text of ``format_candump`` as a flat uint8 array (a writer can pass it to
+    ``file.write`` without the copy into ``bytes``).
+
+    How (a few numpy passes, no per-digit column loops): every line starts as a template of
+    its second (seconds change once per second of log, so each distinct second is formatted
+    once in Python); the microseconds, id and payload are then written 2 or 4 characters at a
+    time by gathering from digit/hex tables into unaligned integer views of the line buffer.
+    """
+    n = len(frames)
+    if n == 0:
+        return np.zeros(0, dtype=np.uint8)
+    if not frames.extended.all():
+        raise ValueError("format_candump writes 29-bit ids only; use write_log_python_can")
+    data = np.ascontiguousarray(frames.data, dtype=np.uint8)
+    if data.shape != (n, 8):
+        raise ValueError(f"format_candump writes 8-byte frames; data has shape {data.shape}")
+    # python-can stamps a frame older than its predecessor with the predecessor's time
+    ts = np.maximum.accumulate(np.asarray(frames.timestamp_us, dtype=np.int64))
+    if ts.min() < 0:
+        raise ValueError("timestamps before the epoch")
+    sec, usec = np.divmod(ts, 1_000_000)
+    n_sec = max(1, len(str(int(sec.max()))))
+    head = f") {channel} ".encode()
+    end = (f" {direction}\n" if direction else "\n").encode()
+    c_usec = 1 + n_sec + 1  # "(" seconds "."
+    c_id = c_usec + 6 + len(head)
+    c_data = c_id + 8 + 1  # id "#"
+    width = c_data + 16 + len(end)
+    # sec is non-decreasing: one template line per run; a shorter second is left-padded with
+    # gap bytes (0), removed at the end
+    first = np.empty(n, dtype=bool)
+    first[0] = True
+    np.not_equal(sec[1:], sec[:-1], out=first[1:])
+    rest = b".000000" + head + b"00000000#" + b"0" * 16 + end
+    templates = b"".join(
+        b"(" + str(s).encode().rjust(n_sec, b"\0") + rest for s in sec[first].tolist()
+    )
+    lines = np.take(
+        np.frombuffer(templates, dtype=np.uint8).reshape(-1, width), np.cumsum(first) - 1, axis=0
+    )
+    hi, lo = np.divmod(usec, 10_000)
+    _column(lines, c_usec, np.uint16)[:] = _DEC2.take(hi)
+    _column(lines, c_usec + 2, np.uint32)[:] = _DEC4.take(lo)
+    cid = np.asarray(frames.can_id, dtype=np.uint32)
+    _column(lines, c_id, np.uint32)[:] = _HEX4_OF_U16.take(cid >> 16)
+    _column(lines, c_id + 4, np.uint32)[:] = _HEX4_OF_U16.take(cid & 0xFFFF)
+    pairs = data.view(np.uint16)  # (n, 4): bytes 2k, 2k+1 as one native value
+    for k in range(4):
+        _column(lines, c_data + 4 * k, np.uint32)[:] = _HEX4_OF_BYTE_PAIR.take(pairs[:, k])
+    flat = lines.reshape(-1)
+    if n_sec > 1 and sec[0] < 10 ** (n_sec - 1):  # non-decreasing: the first is the shortest
+        flat = flat[flat != 0]
+    return flat
+
+
 def format_candump(frames: Frames, channel: str = "can0", direction: str | None = "R") -> bytes:
     """Vectorised ``candump -L`` text, byte-identical to python-can's ``CanutilsLogWriter``.
 
@@ -746,52 +896,7 @@ def format_candump(frames: Frames, channel: str = "can0", direction: str | None 
     (older can-utils format; both are read by ``can.LogReader`` and ``canplayer``).
     Chunks must be passed in order (the out-of-order clamp is per call).
     """
-    n = len(frames)
-    if n == 0:
-        return b""
-    if not frames.extended.all():
-        raise ValueError("format_candump writes 29-bit ids only; use write_log_python_can")
-    # python-can stamps a frame older than its predecessor with the predecessor's time
-    ts = np.maximum.accumulate(np.asarray(frames.timestamp_us, dtype=np.int64))
-    if ts.min() < 0:
-        raise ValueError("timestamps before the epoch")
-    sec, usec = np.divmod(ts, 1_000_000)
-    n_sec = max(1, len(str(int(sec.max()))))
-    tail = f") {channel} ".encode()
-    end = (f" {direction}\n" if direction else "\n").encode()
-    width = 1 + n_sec + 1 + 6 + len(tail) + 8 + 1 + 16 + len(end)
-    buf = np.empty((n, width), dtype=np.uint8)
-    buf[:, 0] = ord("(")
-    col = 1
-    for j in range(n_sec):
-        p = 10 ** (n_sec - 1 - j)
-        d = _DIGITS[(sec // p) % 10]
-        if j < n_sec - 1:  # leading zeros become a gap byte (0), removed below
-            d = np.where(sec >= p, d, 0)
-        buf[:, col] = d
-        col += 1
-    buf[:, col] = ord(".")
-    col += 1
-    for j in range(6):
-        buf[:, col] = _DIGITS[(usec // 10 ** (5 - j)) % 10]
-        col += 1
-    buf[:, col : col + len(tail)] = np.frombuffer(tail, dtype=np.uint8)
-    col += len(tail)
-    cid = np.asarray(frames.can_id, dtype=np.uint32)
-    for j in range(8):
-        buf[:, col] = _HEX[(cid >> np.uint32(28 - 4 * j)) & np.uint32(0xF)]
-        col += 1
-    buf[:, col] = ord("#")
-    col += 1
-    data = np.asarray(frames.data, dtype=np.uint8)
-    buf[:, col : col + 16 : 2] = _HEX[data >> 4]
-    buf[:, col + 1 : col + 16 : 2] = _HEX[data & 0xF]
-    col += 16
-    buf[:, col:] = np.frombuffer(end, dtype=np.uint8)
-    flat = buf.reshape(-1)
-    if n_sec > 1 and (sec < 10 ** (n_sec - 1)).any():
-        flat = flat[flat != 0]
-    return flat.tobytes()
+    return _candump_text(frames, channel, direction).tobytes()
 
 
 def write_candump(

@@ -21,6 +21,7 @@ bus-off periods. The signal mapping comes from ``params.yaml`` (``decode.signals
 from __future__ import annotations
 
 import difflib
+import functools
 import math
 import shutil
 from collections.abc import Callable, Mapping, Sequence
@@ -32,7 +33,7 @@ import pandas as pd
 from cantools.database.can import Database, Message, Signal
 from scipy.signal import lfilter
 
-from lib import bus
+from lib import bus, cluster
 from lib import manifest as tables
 
 FEATURES: tuple[str, ...] = (
@@ -378,8 +379,6 @@ def decode_signals(
     bad = bus.BadFrames()
     match_rules(db, specs)  # refuses messages whose frames cannot be told apart
     keys = frame_keys(frames)
-    order = np.argsort(keys, kind="stable")
-    sorted_keys = keys[order]
     t_s = frames.timestamp_s
     out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     used: set[int] = set()
@@ -390,8 +389,7 @@ def decode_signals(
         key = message_key(msg)
         used.add(key)
         if key not in cache:
-            lo, hi = np.searchsorted(sorted_keys, [key, key + 1])
-            sel = order[lo:hi]  # stable: still time-ordered
+            sel = np.flatnonzero(keys == key)  # a few messages: one pass each, time-ordered
             data = np.ascontiguousarray(frames.data[sel])
             cache[key] = (
                 sel,
@@ -659,6 +657,70 @@ def load_dbc(path: Path) -> Database:
         raise ValueError(f"{path}: cannot read the DBC ({exc})") from exc
 
 
+@dataclass(frozen=True)
+class DecodeSettings:
+    """What every log of a dataset is decoded with (sent to each cluster worker once)."""
+
+    dbc_path: Path
+    specs: tuple[SignalSpec, ...]
+    rate_hz: float
+    max_gap_s: float
+    method: str
+    derive: Mapping[str, str]
+    cutoff_hz: float
+
+
+@dataclass(frozen=True)
+class DecodeJob:
+    """One log to decode into one table: a task a cluster worker runs on its own."""
+
+    path: Path
+    out_path: Path
+
+
+@dataclass(frozen=True)
+class DecodeOutcome:
+    """What a ``DecodeJob`` gives back: the table's summary and counts, or why it failed."""
+
+    n_samples: int = 0
+    duration_s: float = 0.0
+    gap_fraction: float = 1.0
+    bad: bus.BadFrames | None = None
+    error: str | None = None
+
+
+@functools.lru_cache(maxsize=4)
+def _dbc_of(path: str, mtime_ns: int) -> Database:
+    """The DBC, parsed once per worker process (a cluster's workers each load it once)."""
+    return load_dbc(Path(path))
+
+
+def decode_job(job: DecodeJob, settings: DecodeSettings) -> DecodeOutcome:
+    """Decode one log and write its table (``job.out_path``); errors come back as text, so one
+    bad log does not stop the others and all failures are listed together."""
+    try:
+        db = _dbc_of(str(settings.dbc_path), settings.dbc_path.stat().st_mtime_ns)
+        table, bad = decode_log(
+            job.path,
+            db,
+            settings.specs,
+            settings.rate_hz,
+            settings.max_gap_s,
+            settings.method,
+            settings.derive,
+            settings.cutoff_hz,
+        )
+    except (ValueError, OSError, OverflowError, MemoryError) as exc:  # LogParseError too
+        return DecodeOutcome(error=f"{type(exc).__name__}: {exc}")
+    table.to_parquet(job.out_path, index=False)
+    return DecodeOutcome(
+        n_samples=len(table),
+        duration_s=float(table["t_s"].iloc[-1]) if len(table) else 0.0,
+        gap_fraction=float(table["gap_any"].mean()) if len(table) else 1.0,
+        bad=bad,
+    )
+
+
 def decode_dataset(
     raw_dir: Path,
     out_dir: Path,
@@ -671,6 +733,7 @@ def decode_dataset(
     machines_name: str = "machines.csv",
     progress: Callable[[str], None] | None = print,
     cutoff_hz: float = DERIVED_CUTOFF_HZ,
+    cluster_config: cluster.ClusterConfig | None = None,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Decode every manifest log to ``out_dir/<log_id>.parquet``; returns (index, bad frames).
 
@@ -678,7 +741,8 @@ def decode_dataset(
     the manifest's simulator-only columns (e.g. ``true_payload_kg``) are never carried over.
     All failing logs in one error. A mapping must give every feature (``complete_mapping``);
     accelerations derived from rates are listed in ``index.attrs[DERIVED_ATTR]`` ({feature:
-    how}, empty when none) and in each table's ``attrs``.
+    how}, empty when none) and in each table's ``attrs``. ``cluster_config``: where the
+    per-log tasks run (``lib.cluster``; default this process); the outputs are the same.
     """
     raw_dir, out_dir = Path(raw_dir), Path(out_dir)
     check_grid_settings(rate_hz, max_gap_s, method)  # before anything is deleted
@@ -698,17 +762,30 @@ def decode_dataset(
         shutil.rmtree(out_dir)
     out_dir.mkdir(parents=True)
     mach = machines.set_index("machine")
-    rows, bad_rows, failures = [], [], []
+    records = manifest.to_dict("records")
     paths = _manifest_paths(manifest, raw_dir / "logs")
-    for k, (row, path) in enumerate(zip(manifest.to_dict("records"), paths, strict=True)):
-        try:
-            table, bad = decode_log(path, db, specs, rate_hz, max_gap_s, method, derive, cutoff_hz)
-        except (ValueError, OSError, OverflowError, MemoryError) as exc:  # LogParseError too
-            where = raw_relative(path, raw_dir)
-            failures.append(f"{row['log_id']} ({where}): {type(exc).__name__}: {exc}")
+    settings = DecodeSettings(
+        raw_dir / dbc_name, tuple(specs), rate_hz, max_gap_s, method, dict(derive), cutoff_hz
+    )
+    jobs = [
+        DecodeJob(path, tables.output_path(out_dir, row["log_id"], ".parquet"))
+        for row, path in zip(records, paths, strict=True)
+    ]
+    config = cluster_config or cluster.ClusterConfig()
+    if progress:
+        progress(f"decoding {len(jobs)} logs on {config.describe()}")
+
+    def report(done: int, total: int, elapsed_s: float) -> None:
+        if progress and (done % 20 == 0 or done == total):
+            progress(f"  {done}/{total} logs decoded after {elapsed_s:.1f} s")
+
+    outcomes = cluster.run_tasks(decode_job, jobs, config, report, common=settings)
+    rows, bad_rows, failures = [], [], []
+    for row, job, outcome in zip(records, jobs, outcomes, strict=True):
+        if outcome.error:
+            where = raw_relative(job.path, raw_dir)
+            failures.append(f"{row['log_id']} ({where}): {outcome.error}")
             continue
-        out_path = tables.output_path(out_dir, row["log_id"], ".parquet")
-        table.to_parquet(out_path, index=False)
         m = mach.loc[str(row["machine"])]
         rows.append(
             {
@@ -720,12 +797,13 @@ def decode_dataset(
                 "calibration": row["calibration"],
                 "full_scale_load_kg": float(m["full_scale_load_kg"]),
                 "linkage": m["linkage"],
-                "n_samples": len(table),
-                "duration_s": float(table["t_s"].iloc[-1]) if len(table) else 0.0,
-                "gap_fraction": float(table["gap_any"].mean()) if len(table) else 1.0,
-                "path": out_path.name,
+                "n_samples": outcome.n_samples,
+                "duration_s": outcome.duration_s,
+                "gap_fraction": outcome.gap_fraction,
+                "path": job.out_path.name,
             }
         )
+        bad = outcome.bad
         bad_rows.append(
             {
                 "log_id": row["log_id"],
@@ -734,8 +812,6 @@ def decode_dataset(
                 "frames_unaccounted": bad.unaccounted(),
             }
         )
-        if progress and (k + 1) % 20 == 0:
-            progress(f"  {k + 1}/{len(paths)} logs decoded")
     if failures:
         raise ValueError(
             f"{len(failures)} log(s) of {raw_dir} could not be decoded (paths relative to it):"

@@ -88,11 +88,13 @@ conductances make the pressure equations stiff (time constants << 1 ms), and the
 accumulator are solved together as a 2x2 system. End stops are stiff spring-dampers sized per
 session to a 200 rad/s contact mode (well inside the stability limit). The step works on
 stacked (rows, sessions) arrays with few numpy calls (numpy call overhead, not arithmetic,
-dominates at fleet batch sizes); outputs are recorded only at out_hz. 500 Hz and 1000 Hz
-steps agree within 0.4 % on static head pressure, raise time and BSS period/amplitude; the
-pressure ripple of a BSS-off (hydraulically stiff) boom driving on a rough road is not
-step-converged: its RMS is 0.1-5 % higher at 500 Hz than at 1000 Hz (and 1-2 % higher at
-1000 Hz than at 2000 Hz), peaks up to ~10 %.
+dominates at fleet batch sizes); outputs are recorded only at out_hz. That numpy loop
+(``_integrate``) is the reference; by default (``SimulationOptions.kernel = "compiled"``) the
+same step runs as a numba kernel one session at a time (``lib.sim.kernel``, equal to ~ulp).
+500 Hz and 1000 Hz steps agree within 0.4 % on static head pressure, raise time and BSS
+period/amplitude; the pressure ripple of a BSS-off (hydraulically stiff) boom driving on a
+rough road is not step-converged: its RMS is 0.1-5 % higher at 500 Hz than at 1000 Hz (and
+1-2 % higher at 1000 Hz than at 2000 Hz), peaks up to ~10 %.
 
 Output rates: ``boom_rate_rad_s`` / ``boom_acc_rad_s2`` and ``body_pitch_rate_rad_s`` /
 ``body_pitch_acc_rad_s2`` are the absolute (world) rates, i.e. d/dt of ``boom_angle_abs_rad``
@@ -162,6 +164,7 @@ STOP_OMEGA_RAD_S = 200.0  # contact mode of the cylinder end stops [numerical]
 STOP_DAMPING_RATIO = 0.5
 BOOM_IMU_ALONG_FRACTION = 0.5  # boom IMU half way along pivot->pin [L]
 MIN_STEP_HZ = 500.0
+KERNELS = ("compiled", "numpy")  # SimulationOptions.kernel
 
 
 @dataclass(frozen=True)
@@ -176,6 +179,13 @@ class SimulationOptions:
     # accumulate work/dissipation terms (~30 % slower); off: the cumulative energy keys
     # (compliance, hydraulic, external, dissipated) are omitted from the outputs
     energy_bookkeeping: bool = True
+    # the step loop: "compiled" (lib.sim.kernel, numba) or "numpy" (_integrate, the reference)
+    kernel: str = "compiled"
+
+    def __post_init__(self) -> None:
+        """Reject an unknown kernel name (ValueError naming the choices)."""
+        if self.kernel not in KERNELS:
+            raise ValueError(f"kernel: must be one of {KERNELS} (got {self.kernel!r})")
 
 
 # what ``simulate_truth(..., options=None)`` uses: all physics on, no energy bookkeeping
@@ -806,7 +816,11 @@ def simulate_truth(
         precharge=precharge,
         gas_coeff=v_gas0 * p0_abs ** (1.0 / GAS_POLYTROPIC) / GAS_POLYTROPIC,
     )
-    rec = _integrate(
+    if opt.kernel == "compiled":  # numba, same records (imported here: numba loads on first use)
+        from lib.sim.kernel import integrate
+    else:
+        integrate = _integrate
+    rec = integrate(
         c, geom, X, rows, fs, step_hz, n_steps, rec_every, n_out, k_stop, c_stop, hyd, opt
     )
     return _outputs(machines, geom, c, inputs, rec, rows, fs, step_hz, rec_every, k_stop, opt)

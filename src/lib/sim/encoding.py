@@ -337,6 +337,8 @@ def encode_payload(message: Message, signals: Mapping[str, np.ndarray], n: int) 
     """Pack n samples of one message into (n, 8) uint8: round, saturate, NaN/missing -> n/a.
 
     Unused bits are 1 (J1939). Signals absent from ``signals`` are sent as not available.
+    Each step runs in place on one scratch array per signal (the same values as the
+    expression ``clip(rint((x - offset) / scale))``; NaN -> not available).
     """
     if message.length != 8:
         raise ValueError("J1939 single frames only (8 bytes)")
@@ -344,17 +346,21 @@ def encode_payload(message: Message, signals: Mapping[str, np.ndarray], n: int) 
     for sig in message.signals:
         if sig.byte_order != "little_endian" or sig.is_signed:
             raise ValueError(f"{message.name}.{sig.name}: only unsigned Intel signals")
-        phys = signals.get(sig.name)
-        if phys is None:
-            raw = np.full(n, bus.raw_not_available(sig.length), dtype=np.uint64)
-        else:
-            x = np.broadcast_to(np.asarray(phys, dtype=float), (n,))
-            r = np.rint((x - float(sig.offset)) / float(sig.scale))
-            r = np.clip(r, 0.0, float(bus.raw_max_valid(sig.length)))
-            r = np.where(np.isnan(x), float(bus.raw_not_available(sig.length)), r)
-            raw = r.astype(np.uint64)
         mask = np.uint64(((1 << sig.length) - 1) << sig.start)
-        word = (word & ~mask) | (raw << np.uint64(sig.start))
+        word &= ~mask
+        phys = signals.get(sig.name)
+        if phys is None:  # not available: all ones in the field
+            word |= np.uint64(bus.raw_not_available(sig.length) << sig.start)
+            continue
+        x = np.broadcast_to(np.asarray(phys, dtype=float), (n,))
+        r = x - float(sig.offset)
+        r /= float(sig.scale)
+        np.rint(r, out=r)
+        np.clip(r, 0.0, float(bus.raw_max_valid(sig.length)), out=r)
+        r[np.isnan(x)] = float(bus.raw_not_available(sig.length))
+        raw = r.astype(np.uint64)
+        raw <<= np.uint64(sig.start)
+        word |= raw
     return word.astype("<u8").view(np.uint8).reshape(n, 8)
 
 
@@ -386,7 +392,8 @@ def encode_streams(
     cid = np.concatenate(ids)
     data = np.concatenate(payloads)
     order = np.lexsort((cid, t))
-    t, cid, data = t[order], cid[order], data[order]
+    t, cid = t[order], cid[order]
+    data = np.take(data, order, axis=0)  # a row gather: several times faster than data[order]
     if bitrate_bps > 0 and t.size:
         frame_s = FRAME_BITS_EXT8 / bitrate_bps
         k = np.arange(t.size) * frame_s

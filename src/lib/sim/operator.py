@@ -133,6 +133,28 @@ def spin_up_area_s(level: float, rpm_from: float, rpm_to: float) -> float:
     return level * 2.0 * ENGINE_TAU_S * (1.0 - rpm_from / rpm_to)
 
 
+MOVE_AREA_GRID = 64  # points of the lever-time area quadrature (as LiftRates.move_area_s)
+
+
+def move_area_s(rates: LiftRates, start: float, end: float, rpm_fraction: float) -> float:
+    """Lever-time area (lever x s) that moves the boom from ``start`` to ``end``.
+
+    The same numbers as ``LiftRates.move_area_s`` (same grid, interpolation, max and
+    trapezoid, element by element), with the 64 rate look-ups done as three array
+    ``np.interp`` calls instead of a Python loop: the planner calls it for every pulse.
+    """
+    lo, hi = sorted((float(np.clip(start, 0, 1)), float(np.clip(end, 0, 1))))
+    if hi - lo < 1e-12:
+        return 0.0
+    grid = np.linspace(lo, hi, MOVE_AREA_GRID)  # inside [0, 1]: rate_per_s's clip is a no-op
+    if end > start:
+        rate = rpm_fraction * np.interp(grid, rates.fractions, rates.raise_per_s)
+    else:
+        pump = rpm_fraction * np.interp(grid, rates.fractions, rates.lower_pump_per_s)
+        rate = np.maximum(pump, np.interp(grid, rates.fractions, rates.lower_gravity_per_s))
+    return float(np.trapezoid(1.0 / rate, grid))
+
+
 def _plan_one_lift(
     machine: Machine,
     lift: int,
@@ -206,7 +228,7 @@ def _plan_one_lift(
         rpm = rpm_raise if up else rpm_rest
         r1, r2 = uniform(rng, style.ramp_s), uniform(rng, style.ramp_s)
         level = uniform(rng, level_range)
-        area = rates.move_area_s(f, target, rpm / high)
+        area = move_area_s(rates, f, target, rpm / high)
         if up:
             area += spin_up_area_s(level, rpm_rest, rpm_raise)
         level, dur = _pulse_for_area(CLOSED_LOOP_MARGIN * area, level, r1, r2)
@@ -223,7 +245,7 @@ def _plan_one_lift(
         move(base_fraction, style.lower_level)
     else:  # onto the stop: open loop, the lever kept down a moment after reaching it
         r1, r2 = uniform(rng, style.ramp_s), uniform(rng, style.ramp_s)
-        area = rates.move_area_s(f, 0.0, rpm_rest / high)
+        area = move_area_s(rates, f, 0.0, rpm_rest / high)
         level, dur = _pulse_for_area(area, uniform(rng, style.lower_level), r1, r2)
         dur += uniform(rng, style.stop_overrun_s)
         add("lower", dur, -level, r1, r2, rpm_rest, 0.0)
@@ -446,9 +468,25 @@ def bucket_tilt(
         new = uniform(rng, offset_rad)
         ramp = uniform(rng, (0.4, 1.0))
         start = seg.start_s + uniform(rng, (0.0, 0.5)) * max(0.0, seg.duration_s - ramp)
-        tilt += (new - current) * ease((t - start) / ramp)
+        tilt += (new - current) * _ramp_step((t - start) / ramp)
         current = new
     return tilt
+
+
+def _ramp_step(x: np.ndarray) -> np.ndarray:
+    """``ease(x)`` of a non-decreasing ``x``, the cosine evaluated on the ramp only.
+
+    Where ``x <= 0`` ease is exactly 0.0 and where ``x >= 1`` exactly 1.0 (cos(0) = 1,
+    cos(pi) = -1 in floating point), so filling those parts gives the same array as
+    ``ease(x)``, bit for bit, for a fraction of the cost (a ramp is < 1 s of a session).
+    """
+    i0 = int(np.searchsorted(x, 0.0, side="right"))
+    i1 = max(i0, int(np.searchsorted(x, 1.0, side="left")))
+    out = np.empty_like(x)
+    out[:i0] = 0.0
+    out[i0:i1] = ease(x[i0:i1])
+    out[i1:] = 1.0
+    return out
 
 
 def schedule_records(machine: Machine, schedule: Sequence[LiftSegment]) -> list[dict[str, Any]]:

@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 import zlib
 from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -26,6 +26,7 @@ from lib.sim.scenarios import (
     FS_HZ_DEFAULT,
     REGULAR_SCENARIOS,
     SCENARIOS,
+    build_session,
     check_payload,
     resolve_machine,
 )
@@ -54,9 +55,37 @@ DEFAULT_SCENARIO_WEIGHTS: dict[str, float] = {
 }
 
 
+@dataclass(frozen=True)
+class SessionRecipe:
+    """What ``lib.sim.scenarios.build_session`` needs to rebuild a session's inputs: a few
+    numbers instead of its arrays (what a cluster task receives)."""
+
+    machine: str
+    scenario: str
+    payload_kg: float
+    duration_s: float | None  # None: the scenario sets it (calibration, fig34)
+    seed: int
+    fs_hz: float
+
+    def build(self):  # -> Scenario
+        """The session's inputs, tags and extras, as the planner built them."""
+        return build_session(
+            self.machine,
+            self.scenario,
+            self.payload_kg,
+            self.duration_s,
+            self.seed,
+            fs_hz=self.fs_hz,
+        )
+
+
 @dataclass
 class SessionPlan:
-    """One weighing session: which machine, what scenario, and its inputs."""
+    """One weighing session: which machine, what scenario, and its inputs.
+
+    A *lazy* plan (``iter_fleet(..., lazy=True)``) has ``inputs=None`` and no tags yet: its
+    ``recipe`` rebuilds them (``materialize``) where the session is integrated.
+    """
 
     log_id: str
     machine: str
@@ -65,8 +94,37 @@ class SessionPlan:
     seed: int
     weighbridge_payload_kg: float  # what the weighbridge said (±20 kg certified)
     calibration: bool
-    inputs: SessionInputs
+    inputs: SessionInputs | None
     extra: dict = field(default_factory=dict)
+    recipe: SessionRecipe | None = None
+
+    @property
+    def n_steps(self) -> int:
+        """Input samples of the session (known before a lazy plan is built)."""
+        if self.inputs is not None:
+            return self.inputs.n_steps
+        return int(round(self.recipe.duration_s * self.recipe.fs_hz))
+
+    @property
+    def duration_s(self) -> float:
+        """Session length in seconds, as ``SessionInputs.duration_s`` gives it."""
+        if self.inputs is not None:
+            return self.inputs.duration_s
+        return self.n_steps / self.recipe.fs_hz
+
+
+def materialize(plan: SessionPlan) -> SessionPlan:
+    """A lazy plan with its inputs built (a built plan as it is); the built session must last
+    what the plan said, or the log's start times would not match the manifest."""
+    if plan.inputs is not None:
+        return plan
+    built = plan.recipe.build()
+    if built.inputs.n_steps != plan.n_steps:
+        raise RuntimeError(
+            f"{plan.log_id}: rebuilt session has {built.inputs.n_steps} samples, the plan "
+            f"{plan.n_steps}: the scenario is not deterministic in its recipe"
+        )
+    return replace(plan, tags=built.tags, inputs=built.inputs, extra={**plan.extra, **built.extra})
 
 
 def machine_seed_sequence(seed: int, machine_name: str) -> np.random.SeedSequence:
@@ -140,8 +198,13 @@ def iter_fleet(
     include_fig34: bool = False,
     fs_hz: float = FS_HZ_DEFAULT,
     payloads_kg: Sequence[float] | None = None,
+    lazy: bool = False,
 ) -> Iterator[SessionPlan]:
-    """Generator form of ``plan_fleet``: yields one session at a time (bounded memory)."""
+    """Generator form of ``plan_fleet``: yields one session at a time (bounded memory).
+
+    ``lazy``: regular sessions come without their inputs (``SessionPlan.recipe`` rebuilds them,
+    ``materialize``); the plans are otherwise the same, draw for draw.
+    """
     if not (math.isfinite(hours_per_machine) and hours_per_machine > 0):
         raise ValueError(f"hours_per_machine must be positive, got {hours_per_machine!r}")
     if len(session_s) != 2:
@@ -174,6 +237,7 @@ def iter_fleet(
             include_fig34=include_fig34,
             fs_hz=fs_hz,
             payloads_kg=payloads_kg,
+            lazy=lazy,
         )
 
 
@@ -188,6 +252,7 @@ def plan_fleet(
     include_fig34: bool = False,
     fs_hz: float = FS_HZ_DEFAULT,
     payloads_kg: Sequence[float] | None = None,
+    lazy: bool = False,
 ) -> list[SessionPlan]:
     """Plan every machine's weighing sessions (see ``_plan_machine``); deterministic in ``seed``.
 
@@ -205,6 +270,7 @@ def plan_fleet(
             include_fig34=include_fig34,
             fs_hz=fs_hz,
             payloads_kg=payloads_kg,
+            lazy=lazy,
         )
     )
 
@@ -220,6 +286,7 @@ def _plan_machine(
     include_fig34: bool,
     fs_hz: float,
     payloads_kg: Sequence[float] | None,
+    lazy: bool = False,
 ) -> Iterator[SessionPlan]:
     """One machine's sessions: two calibration lifts (empty, 95–100 % of rated load),
     optionally fig34, then regular sessions until ``target_s`` is reached: all sessions count,
@@ -260,23 +327,30 @@ def _plan_machine(
     ) -> SessionPlan:
         nonlocal count, used_s
         session_seed = _seed_int(ss.spawn(1)[0])
-        built = SCENARIOS[scenario](
-            machine, payload, duration, np.random.default_rng(session_seed), fs_hz=fs_hz
-        )
+        recipe = SessionRecipe(machine.name, scenario, payload, duration, session_seed, fs_hz)
         log_id = f"{machine.name}_{count:04d}"
         count += 1
-        used_s += built.inputs.duration_s
-        return SessionPlan(
+        plan = SessionPlan(
             log_id=log_id,
             machine=machine.name,
             scenario=scenario,
-            tags=built.tags,
+            tags=[],
             seed=session_seed,
             weighbridge_payload_kg=reading,
             calibration=scenario == "calibration",
-            inputs=built.inputs,
-            extra={**extra, **built.extra},
+            inputs=None,
+            extra=dict(extra),
+            recipe=recipe,
         )
+        if not lazy or duration is None:  # a scenario that sets its own length is built now
+            built = SCENARIOS[scenario](
+                machine, payload, duration, np.random.default_rng(session_seed), fs_hz=fs_hz
+            )
+            plan = replace(
+                plan, tags=built.tags, inputs=built.inputs, extra={**extra, **built.extra}
+            )
+        used_s += plan.duration_s
+        return plan
 
     for scenario, payload, reading in specials:
         yield make(scenario, payload, None, reading, {"payload_level": None})

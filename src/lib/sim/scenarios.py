@@ -18,6 +18,7 @@ calibration lifts), Figure 3.4 (L60H, 3 636 kg, three lifts at idle). Every othe
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import replace
@@ -25,7 +26,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
-from lib.sim.dynamics import lift_rates
+from lib.sim.dynamics import LiftRates, lift_rates
 from lib.sim.inputs import SessionInputs
 from lib.sim.operator import (
     ENGINE_RIPPLE_RPM,
@@ -75,6 +76,26 @@ DISTRIBUTIONS: dict[str, tuple[tuple[float, float], tuple[float, float]]] = {
     "back": ((-1.0, -0.6), (-0.25, -0.05)),
     "heaped": ((-0.1, 0.1), (0.3, 0.6)),
 }
+
+
+LIFT_RATES_CACHE_SIZE = 1024  # (machine, payload) pairs: a fleet plans a few dozen per machine
+
+
+@functools.lru_cache(maxsize=LIFT_RATES_CACHE_SIZE)
+def _cached_lift_rates(machine: Machine, payload_kg: float) -> LiftRates:
+    """``lift_rates`` behind an LRU cache keyed by the (hashable, frozen) machine and payload."""
+    return lift_rates(machine, payload_kg)
+
+
+def planning_lift_rates(machine: Machine, payload_kg: float) -> LiftRates:
+    """``lib.sim.dynamics.lift_rates(machine, payload_kg)``, computed once per (machine,
+    payload): the planner builds hundreds of sessions from a few dozen payload levels, and each
+    evaluation sizes the hydraulics afresh. The result is shared; treat it as read-only.
+    A machine that cannot be hashed is computed uncached."""
+    try:
+        return _cached_lift_rates(machine, float(payload_kg))
+    except TypeError:  # unhashable machine (e.g. a test double holding arrays)
+        return lift_rates(machine, payload_kg)
 
 
 def check_payload(machine: Machine, payload_kg: float) -> None:
@@ -202,7 +223,7 @@ def _assemble(
         base_fraction=base_fraction,
         max_lifts=max_lifts,
         pad_to_s=pad_to_s,
-        rates=lift_rates(machine, payload_kg),
+        rates=planning_lift_rates(machine, payload_kg),
         lift_targets=lift_targets,
     )
     duration_s = schedule[-1].end_s

@@ -61,6 +61,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from numba import njit
 from scipy.signal import lfilter
 
 G_M_S2 = 9.80665
@@ -324,7 +325,9 @@ def ornstein_uhlenbeck(
     if std <= 0.0 or n == 0:
         return np.zeros(n)
     rho = float(np.exp(-dt_s / tau_s))
-    e = rng.standard_normal(n) * std * np.sqrt(1.0 - rho * rho)
+    e = rng.standard_normal(n)
+    e *= std  # in place: the same products as (e * std) * sqrt(...), no temporaries
+    e *= np.sqrt(1.0 - rho * rho)
     x0 = rng.normal(0.0, std)
     y, _ = lfilter([1.0], [1.0, -rho], e, zi=[rho * x0])
     return y
@@ -338,19 +341,31 @@ def complementary_angle(
         return angle_acc_rad.copy()
     beta = dt_s / (tau_s + dt_s)
     a = 1.0 - beta
-    u = a * dt_s * rate_rad_s + beta * angle_acc_rad
+    u = (a * dt_s) * rate_rad_s
+    u += beta * angle_acc_rad
     y, _ = lfilter([1.0], [1.0, -a], u, zi=[a * angle_acc_rad[0]])
     return y
 
 
 def play_hysteresis(x: np.ndarray, width: float) -> np.ndarray:
-    """Play (backlash) operator: output follows the input only once it moves width/2 away."""
+    """Play (backlash) operator: output follows the input only once it moves width/2 away.
+
+    Sequential by nature (each output depends on the last), so compiled (``_play``): float64
+    arithmetic, the same results as the Python loop it replaces; the output keeps ``x``'s dtype.
+    """
     if width <= 0.0 or x.size == 0:
         return x.copy()
-    h = 0.5 * width
+    y = _play(np.ascontiguousarray(x, dtype=np.float64), 0.5 * float(width))
+    return y if x.dtype == np.float64 else y.astype(x.dtype)
+
+
+@njit(cache=True)
+def _play(x: np.ndarray, h: float) -> np.ndarray:
+    """The play operator's loop on a float64 array, half-width ``h``."""
     y = np.empty_like(x)
-    prev = float(x[0])
-    for i, xi in enumerate(x.tolist()):  # sequential by nature; runs at the output rate
+    prev = x[0]
+    for i in range(x.shape[0]):
+        xi = x[i]
         if xi > prev + h:
             prev = xi - h
         elif xi < prev - h:
@@ -378,11 +393,35 @@ def _grid_dt(t_s: np.ndarray) -> float:
 
 
 def _get(truth: Mapping[str, np.ndarray], key: str, n: int) -> np.ndarray:
-    """A truth signal, or zeros when the simulator does not provide it (documented keys)."""
+    """A truth signal as float64 (read-only: the truth's own array when it already is one), or
+    zeros when the simulator does not provide it (documented keys)."""
     v = truth.get(key)
     if v is None:
         return np.zeros(n)
-    return np.broadcast_to(np.asarray(v, dtype=float), (n,)).astype(float)
+    a = np.asarray(v, dtype=float)
+    return a if a.shape == (n,) else np.broadcast_to(a, (n,)).astype(float)
+
+
+@dataclass
+class _Grid:
+    """One session's truth time grid and what its sensors share (computed once per session:
+    the grid step is a median over the whole session, and all IMUs see the same roll)."""
+
+    t: np.ndarray
+    dt: float
+    gradients: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @classmethod
+    def of(cls, truth: Mapping[str, np.ndarray]) -> _Grid:
+        """The grid of a truth dict (``t_s``)."""
+        t = np.asarray(truth["t_s"], dtype=float)
+        return cls(t, _grid_dt(t))
+
+    def gradient(self, truth: Mapping[str, np.ndarray], key: str) -> np.ndarray:
+        """``np.gradient`` of a truth signal over the grid, memoised by key (read-only)."""
+        if key not in self.gradients:
+            self.gradients[key] = np.gradient(_get(truth, key, self.t.shape[0]), self.t)
+        return self.gradients[key]
 
 
 def _emit(
@@ -395,7 +434,7 @@ def _emit(
     loss_rate: float,
 ) -> MessageStream:
     """Drop lost frames and wrap one message's samples."""
-    keep = rng.random(t_sample_s.shape[0]) >= loss_rate
+    keep = np.flatnonzero(rng.random(t_sample_s.shape[0]) >= loss_rate)  # one mask scan
     return MessageStream(
         source=source,
         kind=kind,
@@ -444,11 +483,17 @@ def simulate_imu(
     state: ImuState,
     cfg: ImuConfig,
     noise_rng: np.random.Generator,
+    *,
+    grid: _Grid | None = None,
 ) -> tuple[np.ndarray, dict[str, dict[str, np.ndarray]]]:
-    """One IMU: sample instants and per-message physical signals (deg, deg/s, m/s^2, deg/s^2)."""
-    t = np.asarray(truth["t_s"], dtype=float)
+    """One IMU: sample instants and per-message physical signals (deg, deg/s, m/s^2, deg/s^2).
+
+    ``grid``: the session's ``_Grid`` when several sensors share it (else computed here).
+    Sums are accumulated in place (fewer temporaries), term by term in the written order.
+    """
+    grid = grid or _Grid.of(truth)
+    t, dt = grid.t, grid.dt
     n = t.shape[0]
-    dt = _grid_dt(t)
     fs_int = 1.0 / dt
     if fs_int < 2.0 * cfg.rate_hz:
         raise ValueError(f"truth at {fs_int:.0f} Hz is too coarse for a {cfg.rate_hz} Hz IMU")
@@ -458,9 +503,9 @@ def simulate_imu(
     q = (
         _get(truth, mount.rate_key, n)
         if mount.rate_key is not None and mount.rate_key in truth
-        else np.gradient(theta, t)
+        else grid.gradient(truth, mount.angle_key)
     )
-    p = np.gradient(phi, t)
+    p = grid.gradient(truth, mount.roll_key)
     r = np.zeros(n)
     ax, az = _get(truth, mount.accel_x_key, n), _get(truth, mount.accel_z_key, n)
 
@@ -476,20 +521,38 @@ def simulate_imu(
     ab = state.accel_bias_m_s2
 
     def accel_err(i: int) -> np.ndarray:
-        drift = ornstein_uhlenbeck(noise_rng, n, dt, cfg.accel_drift_m_s2_std, cfg.drift_tau_s)
-        return ab[i] + drift + noise_rng.standard_normal(n) * sig_a
+        """bias + drift + white noise (draws: the drift's, then the noise's)."""
+        err = ornstein_uhlenbeck(noise_rng, n, dt, cfg.accel_drift_m_s2_std, cfg.drift_tau_s)
+        err += ab[i]
+        noise = noise_rng.standard_normal(n)
+        noise *= sig_a
+        err += noise
+        return err
 
-    fx = ax_s + G_M_S2 * np.sin(th_s) + accel_err(0)
-    fy = G_M_S2 * np.cos(th_s) * np.sin(ph_s) + accel_err(1)
-    fz = az_s + G_M_S2 * np.cos(th_s) * np.cos(ph_s) + accel_err(2)
+    # kinematic + gravity, then the error (G cos(theta_s) is shared by fy and fz)
+    fx = np.sin(th_s)
+    fx *= G_M_S2
+    fx += ax_s
+    fx += accel_err(0)
+    g_cos = np.cos(th_s)
+    g_cos *= G_M_S2
+    fy = g_cos * np.sin(ph_s)
+    fy += accel_err(1)
+    fz = g_cos * np.cos(ph_s)
+    fz += az_s
+    fz += accel_err(2)
 
     # gyro: inertial rate + turn-on bias + slow drift + white noise
     sig_g = state.gyro_noise_rad_s_rthz * np.sqrt(fs_int / 2.0)
     drift_std = np.deg2rad(cfg.gyro_drift_deg_s_std)
     gyro = []
     for i, w in enumerate((q, p, r)):
-        drift = ornstein_uhlenbeck(noise_rng, n, dt, drift_std, cfg.drift_tau_s)
-        gyro.append(w + state.gyro_bias_rad_s[i] + drift + noise_rng.standard_normal(n) * sig_g)
+        rate = w + state.gyro_bias_rad_s[i]
+        rate += ornstein_uhlenbeck(noise_rng, n, dt, drift_std, cfg.drift_tau_s)
+        noise = noise_rng.standard_normal(n)
+        noise *= sig_g
+        rate += noise
+        gyro.append(rate)
     gq, gp, gr = gyro
 
     # fused angles (complementary filter), then the sensor's output low-pass
@@ -570,28 +633,38 @@ def simulate_pressure(
     cfg: PressureConfig,
     oil_temp_c: np.ndarray,
     noise_rng: np.random.Generator,
+    *,
+    grid: _Grid | None = None,
 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """One transducer: sample instants and {Pressure [kPa], SensorTemp [degC]}."""
-    t = np.asarray(truth["t_s"], dtype=float)
+    """One transducer: sample instants and {Pressure [kPa], SensorTemp [degC]}.
+
+    The rise-time lag and the wander are recursive (whole grid); the static error terms are
+    per sample, so they are evaluated at the sampled instants only (the same numbers).
+    """
+    grid = grid or _Grid.of(truth)
+    t, dt = grid.t, grid.dt
     n = t.shape[0]
-    dt = _grid_dt(t)
     fs = cfg.full_scale_pa
     p = lowpass(_get(truth, key, n), dt, cfg.rise_time_s / 2.2)
     temp = oil_temp_c + state.temp_offset_k
-    u = np.clip(p / fs, 0.0, 1.0)
     wander = ornstein_uhlenbeck(
         noise_rng, n, dt, cfg.repeatability_fs * fs / 3.0, cfg.repeatability_tau_s
     )
+    ts = sample_times(float(t[0]), float(t[-1]), cfg.rate_hz, state.clock)
+    idx = latest_index(t, ts)
+    p_s = p[idx]
+    u = np.clip(p_s / fs, 0.0, 1.0)
     static = (
-        p * (1.0 + state.gain_error)
+        p_s * (1.0 + state.gain_error)
         + state.offset_pa
         + state.nonlinearity_pa * 4.0 * u * (1.0 - u)
-        + state.zero_drift_pa_per_k * (temp - cfg.reference_temp_c)
-        + wander
+        + state.zero_drift_pa_per_k * (temp[idx] - cfg.reference_temp_c)
+        + wander[idx]
     )
-    ts = sample_times(float(t[0]), float(t[-1]), cfg.rate_hz, state.clock)
-    y = play_hysteresis(static[latest_index(t, ts)], state.hysteresis_pa)
-    y = y + noise_rng.standard_normal(ts.shape[0]) * cfg.noise_pa
+    y = play_hysteresis(static, state.hysteresis_pa)
+    noise = noise_rng.standard_normal(ts.shape[0])
+    noise *= cfg.noise_pa
+    y += noise
     y = np.clip(y, 0.0, cfg.output_max_fs * fs)
     return ts, {"Pressure": y * 1e-3, "SensorTemp": np.round(np.interp(ts, t, temp))}
 
@@ -659,7 +732,8 @@ class SensorSuite:
         ``installation_seed``: the machine's installed sensors (``draw_states``)."""
         c = self.config
         bus = c.bus
-        t = np.asarray(truth["t_s"], dtype=float)
+        grid = _Grid.of(truth)
+        t = grid.t
         states = self.draw_states(seed, installation_seed)
         streams: list[MessageStream] = []
 
@@ -667,7 +741,7 @@ class SensorSuite:
             _, noise_rng, timing_rng = _rngs(seed, name)
             st = states[name]
             assert isinstance(st, ImuState)
-            ts, msgs = simulate_imu(truth, IMU_MOUNTS[name], st, c.imu, noise_rng)
+            ts, msgs = simulate_imu(truth, IMU_MOUNTS[name], st, c.imu, noise_rng, grid=grid)
             ready = _ready_times(ts, st.clock, timing_rng, bus)
             for kind in IMU_KINDS:
                 streams.append(
@@ -682,7 +756,9 @@ class SensorSuite:
             _, noise_rng, timing_rng = _rngs(seed, name)
             st = states[name]
             assert isinstance(st, PressureState)
-            ts, sig = simulate_pressure(truth, keys[name], st, c.pressure, oil, noise_rng)
+            ts, sig = simulate_pressure(
+                truth, keys[name], st, c.pressure, oil, noise_rng, grid=grid
+            )
             ready = _ready_times(ts, st.clock, timing_rng, bus)
             streams.append(_emit(name, HYDP, ts, ready, sig, timing_rng, bus.frame_loss_rate))
 

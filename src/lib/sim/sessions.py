@@ -14,10 +14,9 @@ Outputs, under ``raw_dir`` (what a real machine would give, read by the decode s
 from __future__ import annotations
 
 import math
-import multiprocessing
 import shutil
 import time
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -25,7 +24,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from lib import bus
+from lib import bus, cluster
 from lib.sim import dynamics, encoding, fleet, planning, sensors
 
 LOG_SUFFIXES = (".log", ".log.gz", ".asc", ".blf")
@@ -71,7 +70,6 @@ class FleetConfig:
     truth_hz: float = 40.0
     log_suffix: str = ".log"
     batch_size: int = 32
-    workers: int = 2
     frame_loss_rate: float = 1e-4
 
     def __post_init__(self) -> None:
@@ -83,9 +81,8 @@ class FleetConfig:
                 raise ValueError(f"{name} names machines not in machines: {sorted(unknown)}")
         if self.log_suffix not in LOG_SUFFIXES:
             raise ValueError(f"log_suffix must be one of {LOG_SUFFIXES}, not {self.log_suffix!r}")
-        for name in ("batch_size", "workers"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be >= 1")
+        if self.batch_size < 1:
+            raise ValueError("batch_size must be >= 1")
         if not 0.0 <= self.frame_loss_rate < 1.0:
             raise ValueError("frame_loss_rate must be in [0, 1)")
         if self.truth_hz <= 0 or self.out_hz < self.truth_hz:
@@ -119,8 +116,12 @@ class FleetConfig:
         return int(self.n_payloads_overrides.get(machine, self.n_payloads))
 
 
-def plan_sessions(config: FleetConfig, seed: int) -> list[planning.SessionPlan]:
-    """Every session of the fleet, in machine order; per machine, as ``planning.plan_fleet``."""
+def plan_sessions(config: FleetConfig, seed: int, lazy: bool = False) -> list[planning.SessionPlan]:
+    """Every session of the fleet, in machine order; per machine, as ``planning.plan_fleet``.
+
+    ``lazy``: regular sessions without their input arrays (rebuilt where they are integrated,
+    ``planning.materialize``), so planning is cheap and a cluster task carries a few numbers.
+    """
     plans: list[planning.SessionPlan] = []
     for name in config.machines:
         plans.extend(
@@ -132,6 +133,7 @@ def plan_sessions(config: FleetConfig, seed: int) -> list[planning.SessionPlan]:
                 seed=seed,
                 scenario_weights=config.scenario_weights,
                 include_fig34=config.include_fig34 and name == "L60H",
+                lazy=lazy,
             )
         )
     return plans
@@ -152,7 +154,7 @@ def start_epochs_s(plans: Sequence[planning.SessionPlan]) -> dict[str, float]:
     clock = EPOCH_START_S
     for plan in plans:
         starts[plan.log_id] = round(clock, 6)
-        clock += plan.inputs.duration_s + GAP_BETWEEN_SESSIONS_S
+        clock += plan.duration_s + GAP_BETWEEN_SESSIONS_S
     return starts
 
 
@@ -166,7 +168,7 @@ def batches(
     worker gets the same work); with more batches than workers, keep similar lengths together
     (less padding) and let the pool balance them. Batches hold at most ``batch_size`` sessions.
     """
-    ordered = sorted(plans, key=lambda p: (p.inputs.n_steps, p.log_id))
+    ordered = sorted(plans, key=lambda p: (p.n_steps, p.log_id))
     if not ordered:
         return []
     n_batches = min(len(ordered), max(workers, math.ceil(len(ordered) / batch_size)))
@@ -236,8 +238,9 @@ def travel_ratios(manifest: pd.DataFrame, machines: Sequence[str]) -> dict[str, 
 def _run_batch(job: _BatchJob) -> list[dict[str, Any]]:
     """Integrate one batch, then write each session's log and truth file; manifest rows back."""
     config = job.config
-    machines = [fleet.get_machine(p.machine) for p in job.plans]
-    inputs = [p.inputs for p in job.plans]
+    plans = [planning.materialize(p) for p in job.plans]
+    machines = [fleet.get_machine(p.machine) for p in plans]
+    inputs = [p.inputs for p in plans]
     truths = dynamics.simulate_truth(machines, inputs, step_hz=config.step_hz, out_hz=config.out_hz)
     suite_config = sensors.SuiteConfig()
     bus_config = replace(suite_config.bus, frame_loss_rate=config.frame_loss_rate)
@@ -245,7 +248,7 @@ def _run_batch(job: _BatchJob) -> list[dict[str, Any]]:
     suite = sensors.SensorSuite(suite_config)
     database = encoding.build_database()
     rows = []
-    for plan, truth in zip(job.plans, truths, strict=True):
+    for plan, truth in zip(plans, truths, strict=True):
         output = suite.simulate(
             truth,
             seed=plan.seed,
@@ -363,8 +366,14 @@ def generate(
     raw_dir: Path,
     truth_dir: Path,
     progress: Callable[[str], None] | None = print,
+    cluster_config: cluster.ClusterConfig | None = None,
 ) -> GenerationReport:
-    """Plan, integrate and write the whole fleet; returns the manifest and the timing."""
+    """Plan, integrate and write the whole fleet; returns the manifest and the timing.
+
+    ``cluster_config``: where the batches run (``lib.cluster``: this process, a local Dask
+    cluster or a scheduler's); its worker count also sets the batching. Same files either way.
+    """
+    where = cluster_config or cluster.ClusterConfig()
     started = time.perf_counter()
     raw_dir, truth_dir = Path(raw_dir), Path(truth_dir)
     for stale in (raw_dir, truth_dir):  # a rerun must not leave logs of an earlier plan behind
@@ -372,42 +381,42 @@ def generate(
             shutil.rmtree(stale)
     (raw_dir / "logs").mkdir(parents=True)
     truth_dir.mkdir(parents=True)
-    plans = plan_sessions(config, seed)
+    plans = plan_sessions(config, seed, lazy=True)
     starts = start_epochs_s(plans)
     installed = installation_seeds(config.machines, seed)
     jobs = [
-        _BatchJob(batch, config, raw_dir, truth_dir, starts, installed)
-        for batch in batches(plans, config.batch_size, config.workers)
+        _BatchJob(
+            batch,
+            config,
+            raw_dir,
+            truth_dir,
+            {p.log_id: starts[p.log_id] for p in batch},
+            installed,
+        )
+        for batch in batches(plans, config.batch_size, where.workers)
     ]
-    simulated_s = float(sum(p.inputs.duration_s for p in plans))
+    simulated_s = float(sum(p.duration_s for p in plans))
     if progress:
         progress(
             f"{len(plans)} sessions, {simulated_s / 3600:.2f} h on {len(config.machines)} "
-            f"machines, {len(jobs)} batches on {config.workers} worker(s)"
+            f"machines, {len(jobs)} batches on {where.describe()}"
         )
-    rows: list[dict[str, Any]] = []
-    if config.workers == 1:
-        results: Iterable[list[dict[str, Any]]] = map(_run_batch, jobs)
-        for done, batch_rows in enumerate(results, start=1):
-            rows.extend(batch_rows)
-            _report(progress, done, len(jobs), started)
-    else:
-        context = multiprocessing.get_context("spawn")
-        with context.Pool(config.workers) as pool:
-            for done, batch_rows in enumerate(pool.imap_unordered(_run_batch, jobs), start=1):
-                rows.extend(batch_rows)
-                _report(progress, done, len(jobs), started)
+
+    def report(done: int, total: int, elapsed_s: float) -> None:
+        if progress:
+            progress(f"  batch {done}/{total} done after {elapsed_s:.1f} s")
+
+    rows = [
+        row
+        for batch_rows in cluster.run_tasks(_run_batch, jobs, where, report)
+        for row in batch_rows
+    ]
     manifest = pd.DataFrame(rows).sort_values("log_id").reset_index(drop=True)
     encoding.write_dbc(raw_dir / "fleet.dbc")
     manifest[MANIFEST_COLUMNS].to_csv(raw_dir / "manifest.csv", index=False)
     machine_table(config.machines).to_csv(raw_dir / "machines.csv", index=False)
     manifest.to_csv(truth_dir / "manifest.csv", index=False)
     return GenerationReport(manifest, simulated_s, time.perf_counter() - started)
-
-
-def _report(progress: Callable[[str], None] | None, done: int, total: int, started: float) -> None:
-    if progress:
-        progress(f"  batch {done}/{total} done after {time.perf_counter() - started:.1f} s")
 
 
 # --------------------------------------------------------------------------- stage summaries
