@@ -51,7 +51,7 @@ def test_config_errors_name_the_parameter() -> None:
         sessions.FleetConfig.from_params({**TINY, "typo": 1})
     with pytest.raises(ValueError, match="batch_size"):
         sessions.FleetConfig.from_params({**TINY, "batch_size": 0})
-    with pytest.raises(ValueError, match="unknown simulate parameters"):
+    with pytest.raises(ValueError, match="unknown simulate parameters.*cluster.workers"):
         sessions.FleetConfig.from_params({**TINY, "workers": 2})  # the cluster section's now
 
 

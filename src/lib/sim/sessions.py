@@ -99,7 +99,9 @@ class FleetConfig:
         known = set(cls.__dataclass_fields__)
         unknown = set(section) - known
         if unknown:
-            raise ValueError(f"unknown simulate parameters: {sorted(unknown)}")
+            moved = " (worker counts moved to the cluster section: cluster.workers)"
+            hint = moved if "workers" in unknown else ""
+            raise ValueError(f"unknown simulate parameters: {sorted(unknown)}{hint}")
         values = dict(section)
         values["machines"] = tuple(values["machines"])
         values["session_s"] = tuple(values["session_s"])
