@@ -296,20 +296,21 @@ def _mutate(lines: list[bytes], ops: list[tuple[int, int, int, bytes]]) -> tuple
     return out, {i for i in range(len(lines)) if i not in touched}
 
 
-@settings(
-    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
-)
-@given(
-    ops=st.lists(
-        st.tuples(
-            st.integers(0, 2),
-            st.integers(0, 10**6),
-            st.integers(0, 80),
-            st.binary(min_size=1, max_size=6),
-        ),
+def _edits(junk: st.SearchStrategy[bytes]) -> st.SearchStrategy[list]:
+    """Up to 8 (kind, line, position, junk) edits for ``_mutate``."""
+    return st.lists(
+        st.tuples(st.integers(0, 2), st.integers(0, 10**6), st.integers(0, 80), junk),
         max_size=8,
     )
+
+
+_FUZZ = settings(
+    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
+
+
+@_FUZZ
+@given(ops=_edits(st.binary(min_size=1, max_size=6)))
 def test_reader_property_corrupted_text(tmp_path: Path, ops: list) -> None:
     frames = session_frames().take(slice(0, 200))
     original = candump_lines(frames)
@@ -356,20 +357,8 @@ def _python_can_line(line: bytes) -> tuple[int, int, bytes, bool] | None:
     return round(m.timestamp * 1e6), m.arbitration_id, bytes(m.data), m.is_extended_id
 
 
-@settings(
-    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
-)
-@given(
-    ops=st.lists(
-        st.tuples(
-            st.integers(0, 2),
-            st.integers(0, 10**6),
-            st.integers(0, 80),
-            st.lists(st.sampled_from(_PRINTABLE), min_size=1, max_size=6).map(bytes),
-        ),
-        max_size=8,
-    )
-)
+@_FUZZ
+@given(ops=_edits(st.lists(st.sampled_from(_PRINTABLE), min_size=1, max_size=6).map(bytes)))
 def test_fast_parser_keeps_only_what_python_can_reads_the_same(ops: list) -> None:
     """The compiled parser against python-can on corrupted text, line by line: every frame it
     keeps is a line python-can reads as the same 8-byte frame (id, data and id kind byte for
