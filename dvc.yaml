@@ -12,9 +12,12 @@ stages:
       - src/lib/__init__.py
       - src/lib/bus.py
       - src/lib/cluster.py
+      - src/lib/decode.py
       - src/lib/figures.py
       - src/lib/headlines.py
+      - src/lib/manifest.py
       - src/lib/paths.py
+      - src/lib/segmentation.py
       - src/lib/sim/__init__.py
       - src/lib/sim/checks.py
       - src/lib/sim/dynamics.py
@@ -373,6 +376,7 @@ stages:
       - transfer.finetune_lr
       - classifiers
     outs:
+      - ${classifiers.classifiers_dir}
       - reports/executed/07_classifiers.ipynb:
           cache: false
       - reports/07_classifiers.html:
@@ -387,13 +391,92 @@ stages:
       - reports/metrics/classifiers.json:
           cache: false
 
+  lifts: # beyond the thesis: the estimator a site would run, weighed per lift
+    cmd: tools/stage lifts
+    deps:
+      - notebooks/08_lifts.ipynb
+      - src/lib/__init__.py
+      - src/lib/artifacts.py
+      - src/lib/baselines.py
+      - src/lib/bus.py
+      - src/lib/cluster.py
+      - src/lib/datasets.py
+      - src/lib/decode.py
+      - src/lib/evaluation.py
+      - src/lib/figures.py
+      - src/lib/headlines.py
+      - src/lib/lifts.py
+      - src/lib/manifest.py
+      - src/lib/mechanics.py
+      - src/lib/metrics.py
+      - src/lib/models.py
+      - src/lib/online_mechanics.py
+      - src/lib/onnx_export.py
+      - src/lib/paths.py
+      - src/lib/protocols/__init__.py
+      - src/lib/protocols/classifiers.py
+      - src/lib/protocols/lifts.py
+      - src/lib/protocols/specific.py
+      - src/lib/reliability.py
+      - src/lib/search.py
+      - src/lib/segmentation.py
+      - src/lib/splits.py
+      - src/lib/stage.py
+      - src/lib/streaming.py
+      - src/lib/targets.py
+      - src/lib/thesis.py
+      - src/lib/training.py
+      - src/lib/uncertainty.py
+      - src/lib/verdicts.py
+      - src/lib/window_policy.py
+      - data/decoded
+      - ${mechanical.estimates_dir}
+      - ${specific.model_dir}/model.pt
+      - ${specific.model_dir}/config.json
+      - ${transfer.transfer_dir}/finetuned.pt
+      - ${classifiers.classifiers_dir} # the classifier gates, compared with the interval gate
+    params:
+      - seed
+      - threads
+      - features
+      - windows
+      - split
+      - decode.rate_hz
+      - mechanical.estimates_dir
+      - mechanical.process_fraction_per_sqrt_s
+      - mechanical.min_measurement_fraction
+      - mechanical.gate_sigma
+      - specific.machine
+      - specific.model_dir
+      - specific.noise_std
+      - specific.label_noise_fraction
+      - transfer.transfer_dir
+      - classifiers.classifiers_dir
+      - lifts
+    outs:
+      - ${lifts.lifts_dir}
+      - reports/executed/08_lifts.ipynb:
+          cache: false
+      - reports/08_lifts.html:
+          cache: false
+      - reports/figures/lifts:
+          cache: false
+      - reports/timing/lifts.json:
+          cache: false
+      - reports/results/lifts.json:
+          cache: false
+    metrics:
+      - reports/metrics/lifts.json:
+          cache: false
+
   report: # reads the other stages' results, timings and figures (never their notebooks or HTML)
     cmd: tools/stage report
     deps:
-      - notebooks/08_report.ipynb
+      - notebooks/09_report.ipynb
       - src/lib/__init__.py
       - src/lib/draws.py
       - src/lib/headlines.py
+      - src/lib/lifts.py
       - src/lib/paths.py
       - src/lib/report.py
       - src/lib/stage.py
@@ -406,6 +489,7 @@ stages:
       - reports/results/specific.json
       - reports/results/transfer.json
       - reports/results/classifiers.json
+      - reports/results/lifts.json
       - reports/figures/simulate
       - reports/figures/decode
       - reports/figures/autocorrelation
@@ -414,6 +498,7 @@ stages:
       - reports/figures/specific
       - reports/figures/transfer
       - reports/figures/classifiers
+      - reports/figures/lifts
       - reports/draws # other fleet draws' results (python -m lib.draws run --seed N)
     params: # windows, requested hours: the page's "scale of this run" (overrides: via simulate)
       - profile
@@ -423,9 +508,9 @@ stages:
     outs:
       - reports/index.html:
           cache: false
-      - reports/executed/08_report.ipynb:
+      - reports/executed/09_report.ipynb:
           cache: false
-      - reports/08_report.html:
+      - reports/09_report.html:
           cache: false
       - reports/timing/report.json:
           cache: false
@@ -461,3 +546,4 @@ plots: # `make plots`: `dvc plots show` on the offline page tools/plots_template
   - reports/figures/specific
   - reports/figures/transfer
   - reports/figures/classifiers
+  - reports/figures/lifts

@@ -146,6 +146,7 @@ transfer: # thesis 3.3: general model on the other machines, fine-tuned to the L
   scaling_fractions: [0.25, 0.5, 1.0] # shares of the L120H training logs, fine-tuned model
 
 classifiers: # thesis 3.4: reliability of the fine-tuned estimator's input windows
+  classifiers_dir: data/classifiers # each classifier's decision per test window (gates.parquet, read by 08)
   tl_machine: L150H # the TL-CNN's second machine (its general classifier sees two machines)
   label_folds: 3 # cross-fitted labels for the classifiers' own training and validation logs
   label_epochs: 4 # fixed fine-tuning epochs of each label estimator
@@ -159,3 +160,14 @@ classifiers: # thesis 3.4: reliability of the fine-tuned estimator's input windo
   ae_epochs: 15
   tl_finetune_epochs: 4 # fine-tuning the general classifier to the target machine
   tl_finetune_lr: 0.0003
+
+lifts: # beyond the thesis (08): per-lift weighing, physics-residual model, intervals, streaming
+  lifts_dir: data/lifts # the residual ensemble (ensemble.pt, ensemble.onnx) and the weighed lifts
+  member_seeds: [0, 1, 2] # one network per seed, for both architectures; the residual ones are the ensemble
+  epochs: 8 # same budget for the thesis architecture and the residual model
+  patience: 3
+  batch_size: 256
+  max_train_windows: 12000 # per epoch
+  max_val_windows: 6000
+  gate_half_width_fs: 0.01 # abstain when the 90 % interval reaches beyond +/- 1 % of full scale
+  latency_samples: 2000 # samples of one test log timed per runtime (torch, onnxruntime)

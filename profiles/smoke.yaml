@@ -45,3 +45,10 @@ classifiers:
   max_train_windows: 2000
   ae_epochs: 2
   tl_finetune_epochs: 1
+lifts:
+  member_seeds: [0, 1]
+  epochs: 1
+  patience: 1
+  max_train_windows: 1000
+  max_val_windows: 1000
+  latency_samples: 200

@@ -48,3 +48,9 @@ classifiers:
   max_train_windows: null
   ae_epochs: 60
   tl_finetune_epochs: 20
+lifts:
+  member_seeds: [0, 1, 2, 3, 4]
+  epochs: 60
+  patience: 8
+  max_train_windows: null
+  max_val_windows: null

@@ -218,3 +218,21 @@ def test_majority_accuracy_table_4_4_and_findings() -> None:
         "tl_cnn_beats_cnn": "reproduced",
         "classifier_gate_redundant": "reproduced",
     }
+
+
+def test_gate_decisions_key_each_window_by_log_and_row(fleet, labelled, tmp_path) -> None:
+    target, _, _ = labelled
+    test = target["test"]
+    keep = np.arange(len(test.data)) % 3 == 0
+    judged = {"cnn": clf.Judged(0.0, 0.0, None, keep, {})}
+    decisions = clf.gate_decisions(test, judged)
+    assert list(decisions.columns) == ["log_id", "end_row", "cnn"]
+    assert not decisions.duplicated(["log_id", "end_row"]).any()
+    # the row of each window's last sample inside its own log
+    first_log = test.data.logs.log_id.iloc[0]
+    rows = decisions[decisions.log_id == first_log].end_row.to_numpy()
+    assert rows[0] == test.data.starts[0] + test.data.length - 1
+    path = clf.write_gate_decisions(tmp_path / "c", decisions)
+    pd.testing.assert_frame_equal(clf.read_gate_decisions(path.parent), decisions)
+    with pytest.raises(FileNotFoundError, match="classifiers stage"):
+        clf.read_gate_decisions(tmp_path / "missing")

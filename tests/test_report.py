@@ -814,3 +814,32 @@ def test_no_reference_to_the_physics_file_outside_the_repository() -> None:
         if "shared/reference/physics.md" in p.read_text()
     ]
     assert stale == []
+
+
+def test_beyond_the_thesis_section_shows_the_lifts_stage(study: Path) -> None:
+    """Without the lifts stage the section says so; with it, its numbers are on the page."""
+    html = _index(study).read_text()
+    assert (
+        'id="beyond"' in html and "not run" in html.split('id="beyond"')[1].split("</section>")[0]
+    )
+    per_lift = {"within_1pct_fs_pct": 97.5, "within_0_5pct_fs_pct": 80.0, "mae_kg": 41.0}
+    _write(
+        study / "reports" / "results" / "lifts.json",
+        {
+            "per_lift": {"residual": {**per_lift, "worst_kg": 133.0, "n_lifts": 40}},
+            "truck": {"residual": {"mae_kg": 77.0}},
+            "residual": {"mae_kg": 88.0, "scenarios_worse_than_mechanical": ["driving"]},
+            "uncertainty": {"coverage_90_pct": 89.5, "gate": {"coverage_pct": 61.0}},
+            "streaming": {"p99_ms": 0.42},
+        },
+    )
+    tables = report.beyond_tables(report.collect(study))
+    lift_table, summary = tables.values()
+    assert lift_table.loc["physics-residual ensemble (08)", "worst lift kg"] == 133.0
+    assert lift_table.loc["mechanical (04)", "lifts"] == report.NOT_REPORTED
+    assert summary.loc["nominal 90 % interval: coverage %", "this study"] == 89.5
+    assert summary.loc["nominal 90 % interval: coverage %", "goal"] == "88-92"
+    worse = "scenarios where the residual model is worse than its mechanical base"
+    assert summary.loc[worse, "this study"] == "driving"
+    section = _index(study).read_text().split('id="beyond"')[1].split("</section>")[0]
+    assert "133" in section and "0.42" in section and "driving" in section

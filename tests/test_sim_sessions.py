@@ -182,3 +182,86 @@ def test_lazy_plans_materialize_to_the_eager_plans() -> None:
         assert built.extra.keys() == e.extra.keys()
         for name, value in vars(e.inputs).items():
             np.testing.assert_array_equal(getattr(built.inputs, name), value, err_msg=name)
+
+
+def test_the_schedule_is_written_beside_the_truth(generated) -> None:
+    """Every session's lift plan, one row per operator segment, in session time."""
+    root, report = generated
+    schedule = pd.read_csv(root / "truth" / sessions.SCHEDULE_NAME)
+    assert list(schedule.columns) == sessions.SCHEDULE_COLUMNS
+    manifest = report.manifest.set_index("log_id")
+    assert sorted(schedule.log_id.unique()) == sorted(manifest.index)
+    for log_id, segs in schedule.groupby("log_id"):
+        assert segs.segment.tolist() == list(range(len(segs)))
+        assert segs.start_s.iloc[0] == 0.0 and segs.kind.iloc[0] == "rest"
+        np.testing.assert_allclose(segs.start_s.iloc[1:], segs.end_s.iloc[:-1])
+        assert segs.end_s.iloc[-1] == pytest.approx(manifest.loc[log_id, "duration_s"], abs=0.01)
+        assert set(segs.kind) <= {"rest", "raise", "hold", "lower", "correction"}
+    planned = sessions.planned_lifts(schedule)
+    assert (planned.start_s < planned.end_s).all()
+    calibration = manifest.index[manifest.calibration]
+    # a calibration lift pauses on the stop: two weighing intervals of one plan lift
+    assert (planned[planned.log_id.isin(calibration)].groupby("log_id").size() == 2).all()
+
+
+def test_planned_lifts_end_where_the_boom_goes_back_to_its_base() -> None:
+    def seg(kind, lift, start, end, f0, f1):
+        return {
+            "log_id": "X",
+            "segment": 0,
+            "kind": kind,
+            "lift": lift,
+            "start_s": start,
+            "end_s": end,
+            "level": 0.0,
+            "engine_rpm": 800.0,
+            "boom_fraction_start": f0,
+            "boom_fraction_end": f1,
+            "boom_angle_end_rad": 0.0,
+            "closed_loop": True,
+        }
+
+    base = 0.15  # a carry height
+    rows = [
+        seg("rest", -1, 0.0, 3.0, base, base),
+        seg("raise", 0, 3.0, 6.0, base, 0.6),
+        seg("hold", 0, 6.0, 9.0, 0.6, 0.6),
+        seg("lower", 0, 9.0, 10.0, 0.6, 0.4),  # a partial lowering: not the end
+        seg("hold", 0, 10.0, 12.0, 0.4, 0.4),
+        seg("lower", 0, 12.0, 14.0, 0.4, base),
+        seg("rest", 0, 14.0, 16.0, base, base),
+        seg("raise", 1, 16.0, 18.0, base, 0.5),
+        seg("hold", 1, 18.0, 20.0, 0.5, 0.5),
+        seg("lower", 1, 20.0, 21.0, 0.5, base),
+        seg("hold", 1, 21.0, 23.0, base, base),  # back at the base mid-lift, then up again
+        seg("raise", 1, 23.0, 25.0, base, 0.5),
+        seg("hold", 1, 25.0, 27.0, 0.5, 0.5),
+        seg("lower", 1, 27.0, 28.0, 0.5, base),
+        seg("rest", 1, 28.0, 30.0, base, base),
+    ]
+    schedule = pd.DataFrame(rows).assign(segment=range(len(rows)))
+    planned = sessions.planned_lifts(schedule)
+    assert planned[["lift", "part"]].values.tolist() == [[0, 0], [1, 0], [1, 1]]
+    assert planned[["start_s", "end_s"]].values.tolist() == [[3, 12], [16, 20], [23, 27]]
+    with pytest.raises(ValueError, match="kind"):
+        sessions.planned_lifts(schedule.drop(columns="kind"))
+
+
+def test_decoded_lifts_agree_with_the_plan(generated) -> None:
+    """The simulate stage's check: decode the logs, segment them, compare with the plan."""
+    root, report = generated
+    manifest = report.manifest
+    ids = sessions.segmentation_sample(manifest, 3, machine="L60H")
+    assert ids == manifest.log_id.tolist()  # every log of the example machine
+    assert sessions.segmentation_sample(manifest, 3, machine="L90H", per_machine=1) in (
+        [i] for i in manifest.log_id
+    )
+    detected = sessions.decoded_lifts(root / "raw", manifest, ids)
+    assert (detected.offset_s.abs() < 0.05).all()  # the first frame, a few ms into the session
+    planned = sessions.planned_lifts(pd.read_csv(root / "truth" / sessions.SCHEDULE_NAME))
+    table = sessions.lift_agreement(detected, planned, manifest, ids)
+    assert table.index[-1] == "all" and table.loc["all", "logs"] == len(ids)
+    assert table.loc["all", "recall_pct"] >= 90 and table.loc["all", "precision_pct"] >= 90
+    metrics = sessions.agreement_metrics(table)
+    assert metrics["all"]["matched"] == table.loc["all", "matched"]
+    assert set(metrics["by_scenario"]) == set(manifest.scenario)

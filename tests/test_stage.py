@@ -223,6 +223,20 @@ def test_headline_refuses_what_is_not_a_number(
         headlines.headline("x", results)
 
 
+def test_optional_headline_keys_are_left_out_when_absent_or_none(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from lib import headlines
+
+    keys = ("a.b?", "a.c?", "m.*.mae_kg?", "n")
+    monkeypatch.setitem(headlines.HEADLINES, "x", keys)
+    results = {"a": {"b": None}, "m": {"L1": {"mae_kg": 2.0}, "L2": {}}, "n": 3}
+    assert headlines.headline("x", results) == {"m": {"L1": {"mae_kg": 2.0}}, "n": 3}
+    results["a"]["b"] = "text"  # present but not a number: still refused
+    with pytest.raises(st.StageError, match="a.b"):
+        headlines.headline("x", results)
+
+
 def test_run_stage_fails_when_the_notebook_wrote_no_results(scratch_project: Path) -> None:
     from conftest import make_notebook
 

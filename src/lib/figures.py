@@ -626,3 +626,88 @@ def errors_and_trace_figure(
     )
     fig.suptitle(title, fontsize=10)
     return fig
+
+
+# --- stage 08: per-lift weighing, intervals, streaming -----------------------------------------
+
+
+def lift_errors(lifts: pd.DataFrame, estimators: Sequence[str], full_scale_kg: float) -> plt.Figure:
+    """Per-lift error against the weighbridge payload, one panel per estimator, with the
+    +/- 1 % and 0.5 % of full-scale bands a commercial scale is specified to."""
+    n = len(estimators)
+    fig, axes = plt.subplots(1, n, figsize=(3.2 * n, 3.4), sharey=True, squeeze=False)
+    payload = lifts["weighbridge_payload_kg"].to_numpy(float)
+    for ax, name in zip(axes[0], estimators, strict=True):
+        err = lifts[name].to_numpy(float) - payload
+        for frac, alpha in ((0.01, 0.12), (0.005, 0.2)):
+            ax.axhspan(-frac * full_scale_kg, frac * full_scale_kg, color="tab:green", alpha=alpha)
+        ax.scatter(payload, err, s=10, color="tab:blue")
+        ax.axhline(0, color="k", lw=0.6)
+        ax.set_title(name, fontsize=9)
+        ax.set_xlabel("weighbridge payload [kg]")
+    axes[0][0].set_ylabel("lift weight - weighbridge [kg]")
+    fig.suptitle("Per-lift error (bands: ±1 % and ±0.5 % of full scale)", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def reliability_diagram(curve: pd.DataFrame) -> plt.Figure:
+    """Nominal against empirical coverage of the predictive intervals (diagonal: calibrated)."""
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(8.2, 3.6))
+    ax.plot([0, 100], [0, 100], color="k", lw=0.7, ls="--", label="calibrated")
+    ax.plot(curve.nominal_pct, curve.empirical_pct, marker="o", label="test windows")
+    ax.set_xlabel("nominal coverage [%]")
+    ax.set_ylabel("empirical coverage [%]")
+    ax.legend(fontsize=8)
+    ax.set_title("Reliability diagram", fontsize=10)
+    bx.plot(curve.nominal_pct, curve.mean_half_width_fs_pct, marker="o")
+    bx.axhline(1.0, color="tab:red", lw=0.8, ls=":", label="gate: ±1 % FS")
+    bx.set_xlabel("nominal coverage [%]")
+    bx.set_ylabel("mean half-width [% of full scale]")
+    bx.legend(fontsize=8)
+    bx.set_title("Interval width", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def streamed_log(
+    outputs: pd.DataFrame,
+    events: pd.DataFrame,
+    truth_kg: float,
+    boom_angle_rad: np.ndarray,
+    title: str,
+) -> plt.Figure:
+    """A log as the streaming estimator saw it: payload with its interval band, the mechanical
+    estimate it corrects, the weighbridge payload and the lifts it found, over the boom angle."""
+    fig, (ax, bx) = plt.subplots(2, 1, figsize=(9, 5.2), sharex=True, height_ratios=[2, 1])
+    t = outputs.t_s.to_numpy(float)
+    ax.fill_between(
+        t,
+        outputs.lower_kg,
+        outputs.upper_kg,
+        color="tab:blue",
+        alpha=0.25,
+        label="90 % interval",
+        linewidth=0,
+    )
+    ax.plot(t, outputs.payload_kg, color="tab:blue", lw=1.0, label="streamed estimate")
+    ax.plot(t, outputs.mechanical_kg, color="tab:gray", lw=0.8, label="mechanical (causal)")
+    ax.axhline(truth_kg, color="k", lw=0.8, ls="--", label="weighbridge")
+    for lift in events.itertuples():
+        for a in (ax, bx):
+            a.axvspan(lift.start_s, lift.end_s, color="tab:green", alpha=0.12)
+    ax.set_ylabel("payload [kg]")
+    ax.legend(fontsize=8, ncol=4, loc="lower right")
+    lo, hi = (
+        np.nanpercentile(outputs.payload_kg, [1, 99])
+        if np.isfinite(outputs.payload_kg).any()
+        else (0, 1)
+    )
+    pad = max(0.15 * (hi - lo), 0.05 * max(abs(truth_kg), 1.0))
+    ax.set_ylim(min(lo, truth_kg) - pad, max(hi, truth_kg) + pad)
+    bx.plot(t, np.degrees(np.asarray(boom_angle_rad, float)), color="tab:orange", lw=0.9)
+    bx.set_ylabel("boom angle [deg]")
+    bx.set_xlabel("t [s] (green: lifts found, weighing interval)")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return fig

@@ -42,6 +42,7 @@ HEADLINES: dict[str, tuple[str, ...]] = {
         "hold_hysteresis_pct.*",
         "bss_cycles_with_friction.*",
         "lowering_time_span_s.*",
+        "lift_segmentation.all.f1_pct",  # one number: the headline holds 40 at most
     ),
     "decode": (
         "logs",
@@ -82,10 +83,29 @@ HEADLINES: dict[str, tuple[str, ...]] = {
         "majority_class_accuracy_pct",
         "gating.*.coverage_pct",
     ),
+    "lifts": (
+        *(
+            f"per_lift.{e}.{m}"
+            for e in ("mechanical", "specific", "finetuned", "residual")
+            for m in ("within_1pct_fs_pct", "within_0_5pct_fs_pct", "mae_kg?")
+        ),
+        "per_lift.residual.worst_kg?",
+        "per_lift.residual.n_lifts",
+        *(f"truck.{e}.mae_kg?" for e in ("mechanical", "residual")),
+        "residual.mae_kg",
+        "residual.rer1_pct",
+        "residual.mape_max_pct",
+        "uncertainty.coverage_90_pct",
+        "uncertainty.gate.coverage_pct",
+        "uncertainty.gate.rer1_kept_pct?",  # absent when the gate keeps no window
+        "streaming.p99_ms",
+        "streaming.onnx_max_rel_diff",
+    ),
     "report": ("figures",),
 }
 """Per stage, the dotted keys of its headline (a stage not listed has an empty headline;
-tests/test_pipeline.py checks that every dvc.yaml stage is listed)."""
+tests/test_pipeline.py checks that every dvc.yaml stage is listed). A key ending in ``?`` is
+optional: where the results lack it or hold None (e.g. no lift weighed), it is left out."""
 
 
 def _is_number(value: Any) -> bool:
@@ -96,21 +116,28 @@ def _is_number(value: Any) -> bool:
     )
 
 
-def _select(node: Any, parts: list[str], done: list[str], key: str) -> list[tuple[list, Any]]:
-    """Every ``(path, leaf)`` that ``parts`` reaches from ``node`` (``*`` matches any key)."""
+def _select(
+    node: Any, parts: list[str], done: list[str], key: str, optional: bool = False
+) -> list[tuple[list, Any]]:
+    """Every ``(path, leaf)`` that ``parts`` reaches from ``node`` (``*`` matches any key); an
+    ``optional`` key skips the branches that do not reach a leaf instead of failing."""
     if not parts:
         return [(done, node)]
     head, rest = parts[0], parts[1:]
     if not isinstance(node, Mapping):
+        if optional:
+            return []
         raise StageError(f"headline key {key!r}: {'.'.join(done) or 'results'} is not a mapping")
     names = list(node) if head == "*" else [head]
     if head != "*" and head not in node:
+        if optional:
+            return []
         raise StageError(f"headline key {key!r}: {'.'.join([*done, head])} is not in the results")
-    if not names:
+    if not names and not optional:
         raise StageError(f"headline key {key!r}: {'.'.join(done)} is empty")
     found = []
     for name in names:
-        found.extend(_select(node[name], rest, [*done, str(name)], key))
+        found.extend(_select(node[name], rest, [*done, str(name)], key, optional))
     return found
 
 
@@ -121,10 +148,14 @@ def headline(stage: str, results: Mapping[str, Any]) -> dict[str, Any]:
     """
     out: dict[str, Any] = {}
     for key in HEADLINES.get(stage, ()):
-        for path, value in _select(results, key.split("."), [], key):
+        optional = key.endswith("?")
+        dotted = key.removesuffix("?")
+        for path, value in _select(results, dotted.split("."), [], dotted, optional):
+            if optional and value is None:
+                continue
             if not _is_number(value):
                 where = ".".join(path)
-                raise StageError(f"headline key {key!r}: {where} is {value!r}, not a number")
+                raise StageError(f"headline key {dotted!r}: {where} is {value!r}, not a number")
             node = out
             for part in path[:-1]:
                 node = node.setdefault(part, {})

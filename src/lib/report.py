@@ -41,7 +41,7 @@ import numpy as np
 import pandas as pd
 import yaml
 
-from lib import draws, paths
+from lib import draws, lifts, paths
 from lib.stage import STAGE_BUDGET_MIN, load_params
 from lib.thesis import (
     THESIS_CITATION,
@@ -68,7 +68,8 @@ STAGES: Mapping[str, str] = {
     "specific": "05",
     "transfer": "06",
     "classifiers": "07",
-    "report": "08",
+    "lifts": "08",
+    "report": "09",
 }
 
 SELF_STAGE = "report"  # the stage that renders this page
@@ -425,6 +426,110 @@ def thesis_tables(results: StudyResults) -> dict[str, pd.DataFrame]:
         "metric",
     )
     return tables
+
+
+BEYOND_STAGE = "lifts"  # the stage beyond the thesis the page's "Beyond the thesis" section shows
+BEYOND_ESTIMATORS: Mapping[str, str] = {  # key in the lifts results -> row label
+    "mechanical": "mechanical (04)",
+    "specific": "specific (05)",
+    "finetuned": "fine-tuned (06)",
+    "thesis_architecture": "thesis architecture (08)",
+    "residual": "physics-residual ensemble (08)",
+}
+PER_LIFT_COLUMNS: Mapping[str, str] = {
+    "within_1pct_fs_pct": "lifts within ±1 % FS %",
+    "within_0_5pct_fs_pct": "lifts within ±0.5 % FS %",
+    "mae_kg": "MAE per lift kg",
+    "worst_kg": "worst lift kg",
+    "n_lifts": "lifts",
+}
+
+
+def beyond_tables(results: StudyResults) -> dict[str, pd.DataFrame]:
+    """The lifts stage's tables for the page (empty when it has not run): per-lift weighing and
+    truck totals per estimator, and the residual model, intervals and streaming engine beside
+    the issue's goals."""
+    if not results.ran(BEYOND_STAGE):
+        return {}
+    m = results.metrics[BEYOND_STAGE]
+    per_lift = pd.DataFrame(
+        {
+            label: {
+                col: _value(results, BEYOND_STAGE, "per_lift", key, k)
+                for k, col in PER_LIFT_COLUMNS.items()
+            }
+            | {"truck total MAE kg": _value(results, BEYOND_STAGE, "truck", key, "mae_kg")}
+            for key, label in BEYOND_ESTIMATORS.items()
+        }
+    ).T
+    per_lift.index.name = "estimator"
+
+    def row(what: str, keys: Sequence[str], target: str) -> tuple[str, float | str, str]:
+        return what, _value(results, BEYOND_STAGE, *keys), target
+
+    goal = lifts.GOALS  # the issue's goals (lib.lifts), not thesis numbers
+    lo, hi = goal["coverage_90_pct"]
+    rows = [
+        row(
+            "lifts within ±1 % FS, residual model %",
+            ("per_lift", "residual", "within_1pct_fs_pct"),
+            f">= {goal['per_lift_within_1pct_fs_pct']:g}",
+        ),
+        row("per-window MAE, residual ensemble kg", ("residual", "mae_kg"), ""),
+        row(
+            "one network's MAE, residual / thesis architecture",
+            ("residual", "ratio_to_thesis_architecture"),
+            f"<= {goal['residual_to_thesis_mae_ratio']:g}",
+        ),
+        row(
+            "nominal 90 % interval: coverage %",
+            ("uncertainty", "coverage_90_pct"),
+            f"{lo:g}-{hi:g}",
+        ),
+        row("interval gate: windows kept %", ("uncertainty", "gate", "coverage_pct"), ""),
+        row("interval gate: 1%RER of kept windows %", ("uncertainty", "gate", "rer1_kept_pct"), ""),
+        row(
+            "streaming: p99 latency per sample, onnxruntime ms",
+            ("streaming", "p99_ms"),
+            f"<= {goal['p99_latency_ms']:g}",
+        ),
+        row(
+            "ONNX vs torch: max relative difference", ("streaming", "onnx_max_rel_diff"), "<= 1e-4"
+        ),
+    ]
+    worse = m.get("residual", {}).get("scenarios_worse_than_mechanical")
+    summary = pd.DataFrame(rows, columns=["quantity", "this study", "goal"]).set_index("quantity")
+    if isinstance(worse, list):
+        summary.loc["scenarios where the residual model is worse than its mechanical base"] = [
+            ", ".join(worse) or "none",
+            "none",
+        ]
+    return {
+        "Per-lift weighing and truck totals, L120H test logs": per_lift,
+        "The deployable estimator": summary,
+    }
+
+
+def _beyond_html(results: StudyResults, out_dir: Path) -> str:
+    """The "Beyond the thesis" section's body."""
+    tables = beyond_tables(results)
+    if not tables:
+        return f"<p>Stage {BEYOND_STAGE}: {NOT_RUN}.</p>"
+    report = results.stage_reports.get(BEYOND_STAGE)
+    where = (
+        f'<a href="{_href(out_dir, results.reports_dir / report)}">{_e(report)}</a>'
+        if report
+        else _e(f"stage {BEYOND_STAGE}: no report")
+    )
+    parts = [
+        "<p>Questions the thesis left open, answered on the same L120H test logs: per-lift "
+        "weighing as a loader scale reports it, a network that corrects the torque balance "
+        "instead of replacing it, predictive intervals in place of a classifier gate, and a "
+        f"streaming estimator. Stage report: {where}.</p>"
+    ]
+    for name, frame in tables.items():
+        parts.append(f"<h3>{_e(name)}</h3>{_table_html(frame)}")
+    return "".join(parts)
 
 
 def _git(root: Path, *args: str, strip: bool = True) -> str | None:
@@ -1189,7 +1294,7 @@ def _figures_html(results: StudyResults, out_dir: Path) -> str:
 
 
 def headline(results: StudyResults, facts: Mapping[str, Any]) -> str:
-    """The study in three Markdown lines (stage 08's summary): verdicts, what produced the page,
+    """The study in three Markdown lines (stage 09's summary): verdicts, what produced the page,
     and the scale of the run."""
     changes = facts.get("git_changes")
     commit = str(facts.get("git_commit", "unknown"))[:12]
@@ -1278,6 +1383,10 @@ def render_index(results: StudyResults, run_facts: Mapping[str, Any], out_path: 
 <section id="tables">
 <h2>Thesis tables</h2>
 {"".join(tables)}
+</section>
+<section id="beyond">
+<h2>Beyond the thesis</h2>
+{_beyond_html(results, out_dir)}
 </section>
 <section id="figures">
 <h2>Figures</h2>

@@ -56,6 +56,7 @@ STAGE_BUDGET_MIN = {
     "specific": 5.0,
     "transfer": 6.0,
     "classifiers": 3.0,
+    "lifts": 3.0,
     "report": 1.0,
 }
 """Wall-clock budget per stage of the default profile on 2 cores, minutes (DEVELOPERS.md; it

@@ -24,7 +24,7 @@ from sklearn.metrics import roc_auc_score
 from torch import nn
 
 from lib import datasets, metrics, models, reliability, splits, targets, thesis, training, verdicts
-from lib.artifacts import EstimatorBundle
+from lib.artifacts import EstimatorBundle, fresh_dir
 from lib.datasets import SequenceData
 from lib.protocols import TrainSettings, machine_logs
 from lib.splits import SplitPolicy
@@ -469,3 +469,47 @@ def findings(
         ),
         "classifier_gate_redundant": verdicts.classifier_gate_redundant(gates),
     }
+
+
+GATES_FILE = (
+    "gates.parquet"  # per target test window: each classifier's decision (stage 08 reads it)
+)
+
+
+def _end_rows_in_log(data: SequenceData) -> np.ndarray:
+    """Row of each window's last sample within its own log (every sample of a log is stored,
+    contiguously): the key that finds the same window in another stage's windows."""
+    pos = data.log_pos
+    change = np.flatnonzero(np.r_[True, pos[1:] != pos[:-1]])
+    first = np.zeros(len(data.logs), dtype=np.int64)
+    first[pos[change]] = change
+    ends = data.starts + data.length - 1
+    return ends - first[pos[ends]]
+
+
+def gate_decisions(test: LabelledPart, classifiers: Mapping[str, Judged]) -> pd.DataFrame:
+    """Per test window of the target: its log, the row of its last sample in that log and each
+    classifier's decision (True: passed to the estimator), so that a later stage can gate
+    another estimator on the very same windows."""
+    data = test.data
+    out = pd.DataFrame(
+        {"log_id": data.window_logs()["log_id"].astype(str), "end_row": _end_rows_in_log(data)}
+    )
+    for key, judged in classifiers.items():
+        out[key] = np.asarray(judged.pred, dtype=bool)
+    return out
+
+
+def write_gate_decisions(out_dir: Path, decisions: pd.DataFrame) -> Path:
+    """``decisions`` as ``out_dir/GATES_FILE`` (``out_dir`` emptied first: a fresh output)."""
+    path = fresh_dir(out_dir) / GATES_FILE
+    decisions.to_parquet(path, index=False)
+    return path
+
+
+def read_gate_decisions(out_dir: Path) -> pd.DataFrame:
+    """What ``write_gate_decisions`` wrote; a clear error when the stage has not run."""
+    path = Path(out_dir) / GATES_FILE
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: run the classifiers stage first (dvc repro classifiers)")
+    return pd.read_parquet(path)

@@ -8,7 +8,8 @@ bounded however large the fleet is; batches run in parallel worker processes.
 Outputs, under ``raw_dir`` (what a real machine would give, read by the decode stage):
 ``logs/<log_id>.<suffix>``, ``fleet.dbc``, ``manifest.csv`` and ``machines.csv``; under
 ``truth_dir`` (the simulator's ground truth, read by no downstream stage):
-``<log_id>.parquet`` with the true states at ``truth_hz`` and ``manifest.csv``.
+``<log_id>.parquet`` with the true states at ``truth_hz``, ``manifest.csv`` and
+``schedule.csv``: every session's lift plan, one row per operator segment (``SCHEDULE_NAME``).
 """
 
 from __future__ import annotations
@@ -19,13 +20,16 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
 
 from lib import bus, cluster
 from lib.sim import dynamics, encoding, fleet, planning, sensors
+
+if TYPE_CHECKING:
+    from lib.segmentation import SegmenterSettings
 
 LOG_SUFFIXES = (".log", ".log.gz", ".asc", ".blf")
 EPOCH_START_S = 1_700_000_000.0  # 2023-11-14: where the first machine's first log starts
@@ -197,6 +201,32 @@ class _BatchJob:
     installation_seeds: dict[str, int] = field(default_factory=dict)
 
 
+SCHEDULE_NAME = "schedule.csv"  # under truth_dir: the operator's plan of every session
+SCHEDULE_COLUMNS = [
+    "log_id",
+    "segment",  # 0-based order of the segment in its session
+    "kind",  # rest, raise, hold, lower or correction
+    "lift",  # the plan's lift index (-1: the rest before the first lift)
+    "start_s",  # session time: 0 at the session's start (the truth files' t_s)
+    "end_s",
+    "level",  # lever command of the pulse (0 for holds and rests)
+    "engine_rpm",
+    "boom_fraction_start",  # boom position, fraction of its range above the lower stop
+    "boom_fraction_end",
+    "boom_angle_end_rad",  # frame-relative boom angle aimed at
+    "closed_loop",
+]
+"""Columns of ``SCHEDULE_NAME``: ``log_id``, ``segment``, then ``operator.schedule_records``'s."""
+
+
+def schedule_rows(log_id: str, records: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """A session's plan records (``plan.extra["schedule"]``) as rows of ``SCHEDULE_NAME``."""
+    return [
+        {"log_id": log_id, "segment": i, **{k: rec[k] for k in SCHEDULE_COLUMNS[2:]}}
+        for i, rec in enumerate(records)
+    ]
+
+
 MIN_PLANNED_TRAVEL_FRACTION = 0.05  # pulses shorter than this (corrections) are not counted
 TRAVEL_SETTLE_S = 0.3  # the boom's travel is read this long after the lever pulse ends
 
@@ -238,7 +268,8 @@ def travel_ratios(manifest: pd.DataFrame, machines: Sequence[str]) -> dict[str, 
 
 
 def _run_batch(job: _BatchJob) -> list[dict[str, Any]]:
-    """Integrate one batch, then write each session's log and truth file; manifest rows back."""
+    """Integrate one batch, then write each session's log and truth file; manifest rows back,
+    each with its session's plan under ``"schedule"`` (``schedule_rows``)."""
     config = job.config
     plans = [planning.materialize(p) for p in job.plans]
     machines = [fleet.get_machine(p.machine) for p in plans]
@@ -282,6 +313,7 @@ def _run_batch(job: _BatchJob) -> list[dict[str, Any]]:
                 "n_frames": int(frames.timestamp_us.shape[0]),
                 "planned_travel_rad": planned,
                 "delivered_travel_rad": delivered,
+                "schedule": schedule_rows(plan.log_id, plan.extra.get("schedule", [])),
             }
         )
     return rows
@@ -413,11 +445,14 @@ def generate(
         for batch_rows in cluster.run_tasks(_run_batch, jobs, where, report)
         for row in batch_rows
     ]
-    manifest = pd.DataFrame(rows).sort_values("log_id").reset_index(drop=True)
+    plan_rows = [seg for row in sorted(rows, key=lambda r: r["log_id"]) for seg in row["schedule"]]
+    manifest = pd.DataFrame(rows).drop(columns="schedule").sort_values("log_id")
+    manifest = manifest.reset_index(drop=True)
     encoding.write_dbc(raw_dir / "fleet.dbc")
     manifest[MANIFEST_COLUMNS].to_csv(raw_dir / "manifest.csv", index=False)
     machine_table(config.machines).to_csv(raw_dir / "machines.csv", index=False)
     manifest.to_csv(truth_dir / "manifest.csv", index=False)
+    pd.DataFrame(plan_rows, columns=SCHEDULE_COLUMNS).to_csv(truth_dir / SCHEDULE_NAME, index=False)
     return GenerationReport(manifest, simulated_s, time.perf_counter() - started)
 
 
@@ -465,3 +500,231 @@ def example_sessions(
         title: pd.read_parquet(Path(truth_dir) / f"{log_id}.parquet")
         for title, log_id in shown.items()
     }
+
+
+# --------------------------------------------------------------------------- lifts vs the plan
+
+
+LIFT_TOLERANCE_S = 1.0
+"""A detected lift agrees with a planned one when its start and its end are both within this
+of the plan's: more than the hydraulics' response to the lever (a few tenths of a second),
+less than the shortest rest between two lifts (1.5 s), so neighbours never match."""
+SEGMENTATION_SAMPLE_PER_MACHINE = 6  # seeded logs of every machine besides EXAMPLE_MACHINE
+SEGMENTATION_SIGNALS = {
+    feature: {"message": encoding.message_name(source, kind), "signal": signal}
+    for feature, source, kind, signal in (
+        ("pitch_angle_rad", sensors.BODY_IMU, sensors.SSI2, "PitchAngle"),
+        ("pitch_velocity_rad_s", sensors.BODY_IMU, sensors.ARI, "PitchRate"),
+        ("boom_angle_rad", sensors.BOOM_IMU, sensors.SSI2, "PitchAngle"),
+        ("boom_velocity_rad_s", sensors.BOOM_IMU, sensors.ARI, "PitchRate"),
+        ("positive_pressure_pa", sensors.HEAD_PRESSURE, sensors.HYDP, "Pressure"),
+    )
+}
+"""Where this simulator's DBC carries the signals ``lib.segmentation`` reads (the decode
+stage's mapping in ``params.yaml`` names the same messages)."""
+SEGMENTATION_GRID = (40.0, 0.25, "linear")  # rate_hz, max_gap_s, method: the decode defaults
+
+
+def planned_lifts(schedule: pd.DataFrame) -> pd.DataFrame:
+    """The plan's weighing intervals: per session and plan lift, from its first raise to the
+    start of the lowering that brings the boom back to the lift's base (the fraction it rose
+    from). A lift that goes back to its base and rises again (the calibration lifts pause on
+    the stop) gives one interval per visit: to the boom, each is a lift of its own.
+
+    Columns: ``log_id``, ``lift`` (the plan's), ``part`` (0, 1, ...), ``start_s``, ``end_s``."""
+    missing = sorted(set(SCHEDULE_COLUMNS) - set(schedule.columns) - {"segment"})
+    if missing:
+        raise ValueError(f"the schedule lacks column(s) {missing}")
+    rows = []
+    lifts = schedule[schedule["lift"] >= 0]
+    for (log_id, lift), segs in lifts.groupby(["log_id", "lift"], sort=True):
+        if "segment" in segs.columns:
+            segs = segs.sort_values("segment")
+        base = float(segs["boom_fraction_start"].iloc[0])
+        start, part = math.nan, 0
+        for seg in segs.itertuples(index=False):
+            if seg.kind == "raise" and math.isnan(start):
+                start = float(seg.start_s)
+            back = seg.kind == "lower" and abs(float(seg.boom_fraction_end) - base) < 1e-9
+            if back and not math.isnan(start):
+                rows.append(
+                    {
+                        "log_id": log_id,
+                        "lift": int(lift),
+                        "part": part,
+                        "start_s": start,
+                        "end_s": float(seg.start_s),
+                    }
+                )
+                start, part = math.nan, part + 1
+    return pd.DataFrame(rows, columns=["log_id", "lift", "part", "start_s", "end_s"])
+
+
+def segmentation_sample(
+    manifest: pd.DataFrame,
+    seed: int,
+    machine: str = EXAMPLE_MACHINE,
+    per_machine: int = SEGMENTATION_SAMPLE_PER_MACHINE,
+) -> list[str]:
+    """Logs to segment: all of ``machine``'s (every scenario) and a seeded draw of
+    ``per_machine`` of each other machine's, in manifest order."""
+    rng = np.random.default_rng(seed)
+    chosen = set(manifest.loc[manifest["machine"] == machine, "log_id"])
+    for _, group in manifest[manifest["machine"] != machine].groupby("machine", sort=True):
+        ids = sorted(group["log_id"])
+        chosen.update(rng.choice(ids, size=min(per_machine, len(ids)), replace=False).tolist())
+    return [log_id for log_id in manifest["log_id"] if log_id in chosen]
+
+
+def decoded_lifts(
+    raw_dir: Path,
+    manifest: pd.DataFrame,
+    log_ids: Sequence[str],
+    settings: SegmenterSettings | None = None,
+) -> pd.DataFrame:
+    """Decode ``log_ids`` from ``raw_dir`` (``lib.decode`` at its default grid, into a temporary
+    directory) and segment them (``lib.segmentation``): the detected lifts with ``log_id``,
+    ``machine`` and ``scenario``, their times moved onto the session time of the plan.
+
+    A decoded table's ``t_s`` is 0 at the log's first frame (``attrs["t0_epoch_s"]``), the
+    plan's at the session's start (the manifest's ``start_epoch_s``); the first frame comes a
+    few milliseconds later, and that offset is added (column ``offset_s``; every log's, lifts
+    or not, in ``attrs["offset_s"]``)."""
+    import tempfile
+
+    from lib import decode, segmentation
+
+    raw_dir = Path(raw_dir)
+    specs = decode.mapping_from_params(SEGMENTATION_SIGNALS)
+    rows = manifest.set_index("log_id")
+    rate_hz, max_gap_s, method = SEGMENTATION_GRID
+    cutoff_hz = decode.DERIVED_CUTOFF_HZ  # unused: nothing is derived (no acceleration read)
+    dbc = raw_dir / "fleet.dbc"
+    decode_settings = decode.DecodeSettings(
+        dbc, tuple(specs), rate_hz, max_gap_s, method, {}, cutoff_hz
+    )
+    parts, offsets = [], {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for log_id in log_ids:
+            row = rows.loc[log_id]
+            job = decode.DecodeJob(raw_dir / row["file"], Path(tmp) / f"{log_id}.parquet")
+            outcome = decode.decode_job(job, decode_settings)
+            if outcome.error:
+                raise ValueError(f"{log_id}: {outcome.error}")
+            table = pd.read_parquet(job.out_path)
+            offset = float(table.attrs["t0_epoch_s"]) - float(row["start_epoch_s"])
+            offsets[log_id] = offset
+            found = segmentation.segment_lifts(table, settings)
+            for column in ("start_s", "end_s", "emitted_s"):
+                found[column] += offset
+            if found.empty:
+                continue
+            parts.append(
+                found.assign(
+                    log_id=log_id, machine=row["machine"], scenario=row["scenario"], offset_s=offset
+                )
+            )
+    columns = ["log_id", "machine", "scenario", *segmentation.EVENT_COLUMNS, "offset_s"]
+    found = pd.concat(parts, ignore_index=True)[columns] if parts else pd.DataFrame(columns=columns)
+    found.attrs["offset_s"] = offsets
+    return found
+
+
+def lift_agreement(
+    detected: pd.DataFrame,
+    planned: pd.DataFrame,
+    manifest: pd.DataFrame,
+    log_ids: Sequence[str],
+    tolerance_s: float = LIFT_TOLERANCE_S,
+) -> pd.DataFrame:
+    """Agreement of the lifts detected in ``log_ids`` with their planned ones
+    (``lib.segmentation.agreement``: counts, precision, recall, timing errors), one row per
+    scenario and a last row ``all``; column ``logs`` counts the logs of each."""
+    from lib import segmentation
+
+    scenario = manifest.set_index("log_id")["scenario"].loc[list(log_ids)]
+    rows = {}
+    groups = [(name, set(ids.index)) for name, ids in scenario.groupby(scenario, sort=True)]
+    for name, ids in [*groups, ("all", set(scenario.index))]:
+        found = detected[detected["log_id"].isin(ids)]
+        plan = planned[planned["log_id"].isin(ids)]
+        rows[name] = {"logs": len(ids), **segmentation.agreement(found, plan, tolerance_s)}
+    return pd.DataFrame.from_dict(rows, orient="index")
+
+
+def agreement_metrics(table: pd.DataFrame, tolerance_s: float = LIFT_TOLERANCE_S) -> dict:
+    """``lift_agreement``'s table as stage metrics: ``all`` and ``by_scenario`` (undefined
+    figures, e.g. timing errors with nothing matched, as None)."""
+
+    def plain(row: pd.Series) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for key, value in row.items():
+            value = float(value)
+            if key in ("logs", "detected", "planned", "matched"):
+                out[str(key)] = int(value)
+            else:
+                out[str(key)] = value if math.isfinite(value) else None
+        return out
+
+    return {
+        "tolerance_s": float(tolerance_s),
+        "all": plain(table.loc["all"]),
+        "by_scenario": {str(name): plain(row) for name, row in table.drop("all").iterrows()},
+    }
+
+
+@dataclass
+class LiftCheck:
+    """The simulate stage's lift-segmentation check: per-scenario agreement and its metrics."""
+
+    table: pd.DataFrame  # ``lift_agreement``'s: one row per scenario, then ``all``
+    log_ids: list[str]
+    machine: str
+    offsets_s: dict[str, float]  # per log: its decoded clock's start in session time
+    tolerance_s: float = LIFT_TOLERANCE_S
+
+    @property
+    def metrics(self) -> dict[str, Any]:
+        """``agreement_metrics`` plus the number of logs segmented."""
+        offsets = list(self.offsets_s.values())
+        return {
+            "logs": len(self.log_ids),
+            "clock_offset_s": {"min": min(offsets), "max": max(offsets)} if offsets else {},
+            **agreement_metrics(self.table, self.tolerance_s),
+        }
+
+    def summary(self) -> str:
+        """One paragraph for a reader; every number from ``table``."""
+        a = self.table.loc["all"]
+        scenarios = self.table.drop("all")
+        worst = scenarios["recall_pct"].astype(float).idxmin()
+        n_machine = sum(log_id.startswith(f"{self.machine}_") for log_id in self.log_ids)
+        offsets_ms = [1e3 * v for v in self.offsets_s.values()] or [math.nan]
+        return (
+            f"{len(self.log_ids)} logs decoded and segmented ({n_machine} of {self.machine}, "
+            f"a seeded draw of the other machines'; their decoded clocks start "
+            f"{min(offsets_ms):.1f}–{max(offsets_ms):.1f} ms into the sessions, added to the "
+            f"detected times): {int(a.matched)} of {int(a.detected)} "
+            f"detected lifts match one of the plan's {int(a.planned)} weighing intervals within "
+            f"±{self.tolerance_s:g} s at both ends, precision {a.precision_pct:.1f} %, recall "
+            f"{a.recall_pct:.1f} % (lowest: {scenarios.loc[worst, 'recall_pct']:.1f} %, "
+            f"{worst}). The detected start follows the plan's lever by a median "
+            f"{a.start_bias_s:.2f} s (95 % within {a.start_abs_p95_s:.2f} s), the end by "
+            f"{a.end_bias_s:.2f} s (95 % within {a.end_abs_p95_s:.2f} s)."
+        )
+
+
+def lift_segmentation_check(
+    raw_dir: Path,
+    truth_dir: Path,
+    manifest: pd.DataFrame,
+    seed: int,
+    machine: str = EXAMPLE_MACHINE,
+) -> LiftCheck:
+    """Segment a seeded sample of the logs (``segmentation_sample``) from their decoded signals
+    and score the lifts against the plan written beside the truth (``SCHEDULE_NAME``)."""
+    log_ids = segmentation_sample(manifest, seed, machine)
+    planned = planned_lifts(pd.read_csv(Path(truth_dir) / SCHEDULE_NAME))
+    detected = decoded_lifts(raw_dir, manifest, log_ids)
+    table = lift_agreement(detected, planned, manifest, log_ids)
+    return LiftCheck(table, log_ids, machine, detected.attrs["offset_s"])
