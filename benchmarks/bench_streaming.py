@@ -85,7 +85,7 @@ def main() -> dict:
         engine = streaming.SiteEstimator(streaming.SiteModel(network=net, **site))
         result[name] = {
             "step": streaming.step_latency_ms(engine, table, N_SAMPLES),
-            "network_only": latency_ms(net, [window] * N_WINDOWS),
+            "network_only": latency_ms(net, [window], repeats=N_WINDOWS),
         }
         print(
             f"{name}: step p50 {result[name]['step']['p50_ms']:.3f} ms, "
