@@ -839,7 +839,7 @@ def test_beyond_the_thesis_section_shows_the_lifts_stage(study: Path) -> None:
     assert lift_table.loc["mechanical (04)", "lifts"] == report.NOT_REPORTED
     assert summary.loc["nominal 90 % interval: coverage %", "this study"] == 89.5
     assert summary.loc["nominal 90 % interval: coverage %", "goal"] == "88-92"
-    worse = "scenarios where the residual model is worse than its mechanical base"
+    worse = "scenarios where the residual model's window MAE exceeds its base's"
     assert summary.loc[worse, "this study"] == "driving"
     section = _index(study).read_text().split('id="beyond"')[1].split("</section>")[0]
     assert "133" in section and "0.42" in section and "driving" in section

@@ -500,7 +500,7 @@ def beyond_tables(results: StudyResults) -> dict[str, pd.DataFrame]:
     worse = m.get("residual", {}).get("scenarios_worse_than_mechanical")
     summary = pd.DataFrame(rows, columns=["quantity", "this study", "goal"]).set_index("quantity")
     if isinstance(worse, list):
-        summary.loc["scenarios where the residual model is worse than its mechanical base"] = [
+        summary.loc["scenarios where the residual model's window MAE exceeds its base's"] = [
             ", ".join(worse) or "none",
             "none",
         ]
