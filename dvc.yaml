@@ -469,10 +469,84 @@ stages:
       - reports/metrics/lifts.json:
           cache: false
 
+  universal: # beyond the thesis: leave one machine out over the fleet, adapted with two calibration lifts
+    cmd: tools/stage universal
+    deps:
+      - notebooks/09_universal.ipynb
+      - src/lib/__init__.py
+      - src/lib/artifacts.py
+      - src/lib/baselines.py
+      - src/lib/bus.py
+      - src/lib/cluster.py
+      - src/lib/datasets.py
+      - src/lib/decode.py
+      - src/lib/evaluation.py
+      - src/lib/figures.py
+      - src/lib/headlines.py
+      - src/lib/lifts.py
+      - src/lib/manifest.py
+      - src/lib/mechanics.py
+      - src/lib/metrics.py
+      - src/lib/models.py
+      - src/lib/online_mechanics.py
+      - src/lib/onnx_export.py
+      - src/lib/paths.py
+      - src/lib/protocols/__init__.py
+      - src/lib/protocols/classifiers.py
+      - src/lib/protocols/lifts.py
+      - src/lib/protocols/specific.py
+      - src/lib/protocols/universal.py
+      - src/lib/relative_inputs.py
+      - src/lib/reliability.py
+      - src/lib/search.py
+      - src/lib/segmentation.py
+      - src/lib/splits.py
+      - src/lib/stage.py
+      - src/lib/streaming.py
+      - src/lib/targets.py
+      - src/lib/thesis.py
+      - src/lib/training.py
+      - src/lib/uncertainty.py
+      - src/lib/verdicts.py
+      - src/lib/window_policy.py
+      - data/decoded
+      - ${mechanical.estimates_dir}
+      - ${specific.model_dir}/config.json
+    params:
+      - seed
+      - threads
+      - features
+      - windows
+      - split
+      - decode.rate_hz
+      - mechanical.estimates_dir
+      - mechanical.process_fraction_per_sqrt_s
+      - mechanical.min_measurement_fraction
+      - mechanical.gate_sigma
+      - specific.model_dir
+      - specific.noise_std
+      - specific.label_noise_fraction
+      - universal
+    outs:
+      - ${universal.universal_dir}
+      - reports/executed/09_universal.ipynb:
+          cache: false
+      - reports/09_universal.html:
+          cache: false
+      - reports/figures/universal:
+          cache: false
+      - reports/timing/universal.json:
+          cache: false
+      - reports/results/universal.json:
+          cache: false
+    metrics:
+      - reports/metrics/universal.json:
+          cache: false
+
   report: # reads the other stages' results, timings and figures (never their notebooks or HTML)
     cmd: tools/stage report
     deps:
-      - notebooks/09_report.ipynb
+      - notebooks/10_report.ipynb
       - src/lib/__init__.py
       - src/lib/draws.py
       - src/lib/headlines.py
@@ -490,6 +564,7 @@ stages:
       - reports/results/transfer.json
       - reports/results/classifiers.json
       - reports/results/lifts.json
+      - reports/results/universal.json
       - reports/figures/simulate
       - reports/figures/decode
       - reports/figures/autocorrelation
@@ -499,6 +574,7 @@ stages:
       - reports/figures/transfer
       - reports/figures/classifiers
       - reports/figures/lifts
+      - reports/figures/universal
       - reports/draws # other fleet draws' results (python -m lib.draws run --seed N)
     params: # windows, requested hours: the page's "scale of this run" (overrides: via simulate)
       - profile
@@ -508,9 +584,9 @@ stages:
     outs:
       - reports/index.html:
           cache: false
-      - reports/executed/09_report.ipynb:
+      - reports/executed/10_report.ipynb:
           cache: false
-      - reports/09_report.html:
+      - reports/10_report.html:
           cache: false
       - reports/timing/report.json:
           cache: false
@@ -547,3 +623,4 @@ plots: # `make plots`: `dvc plots show` on the offline page tools/plots_template
   - reports/figures/transfer
   - reports/figures/classifiers
   - reports/figures/lifts
+  - reports/figures/universal

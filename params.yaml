@@ -171,3 +171,21 @@ lifts: # beyond the thesis (08): per-lift weighing, physics-residual model, inte
   max_val_windows: 6000
   gate_half_width_fs: 0.01 # abstain when the 90 % interval reaches beyond +/- 1 % of full scale
   latency_samples: 2000 # samples of one test log timed per runtime (torch, onnxruntime)
+
+universal: # beyond the thesis (09): leave one machine out over the fleet, adapted with two calibration lifts
+  universal_dir: data/universal # every run's scores (runs.csv) and every test lift's weights (lifts.csv)
+  seeds: [0, 1] # every model point: mean and sd over these (general model, adaptations, scratch)
+  payload_counts: [1, 2, 4] # known payloads of the fine-tuning budgets (those below the target's training payloads)
+  batch_size: 256
+  general_epochs: 5 # the general model of the other machines, early-stopped on their validation logs
+  general_patience: 2
+  general_max_train_windows: 5000 # per epoch, pooled over the other machines
+  general_max_val_windows: 3000
+  finetune_epochs: 3 # every layer, warm-started from the general model with its own head
+  finetune_patience: 2
+  finetune_lr: 0.0005
+  scratch_epochs: 6 # the target's own model from scratch on all its training logs
+  max_train_windows: 1500 # per epoch, fine-tuning and from scratch
+  max_val_windows: 1500 # the target's validation logs, fine-tuning and from scratch
+  max_test_windows: 3000 # per-window scores: the target's test and held-out windows, evenly spaced
+  trees_max_train_windows: 10000 # the trees reference: one option set, a seeded subset of the target's training windows

@@ -52,3 +52,17 @@ lifts:
   max_train_windows: 1000
   max_val_windows: 1000
   latency_samples: 200
+universal:
+  seeds: [0, 1]
+  payload_counts: [1]
+  general_epochs: 1
+  general_patience: 1
+  general_max_train_windows: 500
+  general_max_val_windows: 500
+  finetune_epochs: 1
+  finetune_patience: 1
+  scratch_epochs: 1
+  max_train_windows: 300
+  max_val_windows: 300
+  max_test_windows: 500
+  trees_max_train_windows: 2000

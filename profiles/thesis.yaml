@@ -54,3 +54,16 @@ lifts:
   patience: 8
   max_train_windows: null
   max_val_windows: null
+universal: # every window and lift at stride 1 (windows.stride), full training
+  seeds: [0, 1, 2]
+  general_epochs: 60
+  general_patience: 8
+  general_max_train_windows: null
+  general_max_val_windows: null
+  finetune_epochs: 20
+  finetune_patience: 5
+  scratch_epochs: 60
+  max_train_windows: null
+  max_val_windows: null
+  max_test_windows: null
+  trees_max_train_windows: null

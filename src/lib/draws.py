@@ -46,7 +46,7 @@ def _git(root: Path, *args: str) -> str:
     return done.stdout.strip() if done.returncode == 0 else ""
 
 
-REPORT_ONLY = ("src/lib/report.py", "src/lib/draws.py", "notebooks/09_report.ipynb")
+REPORT_ONLY = ("src/lib/report.py", "src/lib/draws.py", "notebooks/10_report.ipynb")
 """The report stage's own code: it does not make a draw's metrics, so it is not fingerprinted
 (a better report must not orphan the draws made before it)."""
 

@@ -711,3 +711,46 @@ def streamed_log(
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     return fig
+
+
+def error_against_size(
+    table: pd.DataFrame,
+    budgets: Sequence[str],
+    labels: Mapping[str, str],
+    references: Sequence[str],
+) -> plt.Figure:
+    """Leave-one-machine-out: window MAE (% of full scale) and the share of lifts within ±1 %
+    FS against each target's full-scale load, one line per adaptation budget (mean, seed sd as
+    bars), ``references`` dashed. ``table``: one row per (machine, budget) with full_scale_kg,
+    mae_fs_pct(_sd), per_lift_within_1pct_fs_pct(_sd)."""
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(10.5, 3.9))
+    for budget in budgets:
+        part = table[table.budget == budget].sort_values("full_scale_kg")
+        if part.empty:
+            continue
+        style = {"ls": "--", "marker": "s"} if budget in references else {"marker": "o"}
+        for axis, key in ((ax, "mae_fs_pct"), (bx, "per_lift_within_1pct_fs_pct")):
+            sd = part[f"{key}_sd"].fillna(0.0) if f"{key}_sd" in part else None
+            axis.errorbar(
+                part.full_scale_kg,
+                part[key],
+                yerr=sd,
+                capsize=2,
+                lw=1.2,
+                ms=4,
+                label=labels.get(budget, budget),
+                **style,
+            )
+    for axis in (ax, bx):
+        axis.set_xscale("log")
+        axis.set_xlabel("target machine's full-scale load [kg] (log)")
+    ax.axhline(100.0 * ONE_PCT, color="tab:red", lw=0.8, ls=":")
+    ax.set_ylabel("window MAE [% of full scale]")
+    ax.set_title("Per window (test logs)", fontsize=10)
+    bx.axhline(95.0, color="tab:red", lw=0.8, ls=":", label="goal: 95 % of lifts")
+    bx.set_ylabel("lifts within ±1 % FS [%]")
+    bx.set_title("Per lift (test logs)", fontsize=10)
+    bx.legend(fontsize=7, loc="lower left")
+    fig.suptitle("Leave one machine out: error against machine size", fontsize=10)
+    fig.tight_layout()
+    return fig

@@ -101,6 +101,13 @@ HEADLINES: dict[str, tuple[str, ...]] = {
         "streaming.p99_ms",
         "streaming.onnx_max_rel_diff",
     ),
+    "universal": (
+        "machines.*.two_lift.mae_kg",
+        "machines.*.two_lift.per_lift_within_1pct_fs_pct?",  # None for a target without a lift
+        "machines.*.mechanical.mae_kg",
+        "goal.machines_meeting_per_lift_goal",
+        "goal.machines_below_mechanical_mae",
+    ),
     "report": ("figures",),
 }
 """Per stage, the dotted keys of its headline (a stage not listed has an empty headline;

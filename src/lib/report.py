@@ -69,7 +69,8 @@ STAGES: Mapping[str, str] = {
     "transfer": "06",
     "classifiers": "07",
     "lifts": "08",
-    "report": "09",
+    "universal": "09",
+    "report": "10",
 }
 
 SELF_STAGE = "report"  # the stage that renders this page
@@ -530,6 +531,88 @@ def _beyond_html(results: StudyResults, out_dir: Path) -> str:
     for name, frame in tables.items():
         parts.append(f"<h3>{_e(name)}</h3>{_table_html(frame)}")
     return "".join(parts)
+
+
+UNIVERSAL_STAGE = "universal"  # leave one machine out (09): the universal claim, tested
+UNIVERSAL_COLUMNS: Mapping[tuple[str, str], str] = {  # (budget, key) -> column of the table
+    ("two_lift", "mae_kg"): "two lifts: MAE kg",
+    ("two_lift", "per_lift_within_1pct_fs_pct"): "two lifts: lifts within ±1 % FS %",
+    ("mechanical", "mae_kg"): "mechanical (04): MAE kg",
+    ("mechanical", "per_lift_within_1pct_fs_pct"): "mechanical (04): lifts within ±1 % FS %",
+    ("all", "mae_kg"): "all logs, fine-tuned: MAE kg",
+    ("scratch", "mae_kg"): "from scratch: MAE kg",
+}
+
+
+def universal_table(results: StudyResults) -> pd.DataFrame | None:
+    """The leave-one-machine-out stage's eight-row table (one row per machine, smallest
+    first): the two-lift model beside its mechanical model, the all-logs ceiling and the
+    from-scratch model (model points: mean over seeds); None when the stage has not run."""
+    if not results.ran(UNIVERSAL_STAGE):
+        return None
+    machines = results.metrics[UNIVERSAL_STAGE].get("machines", {})
+    rows = {}
+    for name in machines:
+        row = {"full scale kg": _value(results, UNIVERSAL_STAGE, "machines", name, "full_scale_kg")}
+        for (budget, key), column in UNIVERSAL_COLUMNS.items():
+            row[column] = _value(results, UNIVERSAL_STAGE, "machines", name, budget, key)
+        rows[name] = row
+    table = pd.DataFrame.from_dict(rows, orient="index")
+    table.index.name = "target machine"
+    return table
+
+
+def universal_sentence(results: StudyResults) -> str:
+    """Where the universal model holds and where it does not, from the stage's goal entry."""
+    if not results.ran(UNIVERSAL_STAGE):
+        return f"Stage {UNIVERSAL_STAGE}: {NOT_RUN}."
+    goal = results.metrics[UNIVERSAL_STAGE].get("goal", {})
+    per = goal.get("per_machine", {})
+    if not per:
+        return f"Stage {UNIVERSAL_STAGE}: {NOT_REPORTED}."
+    holds = [m for m, v in per.items() if v.get("window_mae_below_mechanical")]
+    lifts_ok = [m for m, v in per.items() if v.get("lifts_within_1pct_on_95pct")]
+    share = goal.get("per_lift_within_1pct_fs_goal_pct", 95)
+    below = ", ".join(holds) if holds else "no machine"
+    not_below = ", ".join(m for m in per if m not in holds) or "none"
+    return (
+        f"With two calibration lifts only, the general model of the other machines has a lower "
+        f"window MAE than the target's own mechanical model on {len(holds)} of {len(per)} "
+        f"machines ({below}; not on {not_below}), and weighs at least {share:g} % of the "
+        f"test lifts within ±1 % of full scale on {len(lifts_ok)} of {len(per)}"
+        + (f" ({', '.join(lifts_ok)})" if lifts_ok else "")
+        + ". The issue's goal (both on every machine) is "
+        + ("met." if goal.get("met") else "not met.")
+    )
+
+
+def universal_caveat(results: StudyResults) -> str:
+    """What the run's reduced scale may hide, as the universal stage stated it."""
+    if not results.ran(UNIVERSAL_STAGE):
+        return ""
+    return str(results.metrics[UNIVERSAL_STAGE].get("scale_caveat", ""))
+
+
+def _universal_html(results: StudyResults, out_dir: Path) -> str:
+    """The "universal claim" part of the "Beyond the thesis" section."""
+    table = universal_table(results)
+    if table is None:
+        return f"<p>Stage {UNIVERSAL_STAGE}: {NOT_RUN}.</p>"
+    report = results.stage_reports.get(UNIVERSAL_STAGE)
+    where = (
+        f'<a href="{_href(out_dir, results.reports_dir / report)}">{_e(report)}</a>'
+        if report
+        else _e(f"stage {UNIVERSAL_STAGE}: no report")
+    )
+    return (
+        "<h3>The universal claim: leave one machine out, two calibration lifts</h3>"
+        "<p>Each machine in turn is the target: a general physics-residual model is trained on "
+        "the other machines (inputs and targets relative to each machine's size) and used on "
+        "the target with only its two calibration lifts, beside the target's mechanical model "
+        f"calibrated on the same lifts. Stage report: {where}.</p>"
+        f"<p>{_e(universal_sentence(results))}</p>"
+        f"{_table_html(table)}<p>{_e(universal_caveat(results))}</p>"
+    )
 
 
 def _git(root: Path, *args: str, strip: bool = True) -> str | None:
@@ -1387,6 +1470,7 @@ def render_index(results: StudyResults, run_facts: Mapping[str, Any], out_path: 
 <section id="beyond">
 <h2>Beyond the thesis</h2>
 {_beyond_html(results, out_dir)}
+{_universal_html(results, out_dir)}
 </section>
 <section id="figures">
 <h2>Figures</h2>

@@ -57,6 +57,7 @@ STAGE_BUDGET_MIN = {
     "transfer": 6.0,
     "classifiers": 3.0,
     "lifts": 3.0,
+    "universal": 6.0,
     "report": 1.0,
 }
 """Wall-clock budget per stage of the default profile on 2 cores, minutes (DEVELOPERS.md; it
