@@ -843,3 +843,43 @@ def test_beyond_the_thesis_section_shows_the_lifts_stage(study: Path) -> None:
     assert summary.loc[worse, "this study"] == "driving"
     section = _index(study).read_text().split('id="beyond"')[1].split("</section>")[0]
     assert "133" in section and "0.42" in section and "driving" in section
+
+
+def test_universal_section_shows_the_eight_row_table_and_where_it_holds(study: Path) -> None:
+    """Without the universal stage the page says so; with it, one row per machine, the sentence
+    names where the two-lift model beats its mechanical model, and the stage's caveat is shown."""
+    results = report.collect(study)
+    assert report.universal_table(results) is None
+    assert "not run" in report.universal_sentence(results)
+    machines = {
+        name: {
+            "full_scale_kg": fs,
+            "two_lift": {"mae_kg": mae, "per_lift_within_1pct_fs_pct": share},
+            "mechanical": {"mae_kg": 150.0, "per_lift_within_1pct_fs_pct": 80.0},
+            "all": {"mae_kg": mae - 5.0},
+            "scratch": {"mae_kg": mae + 5.0},
+        }
+        for name, fs, mae, share in (("L60H", 7600.0, 120.0, 96.0), ("L350H", 30500.0, 640.0, 70.0))
+    }
+    per_machine = {
+        "L60H": {"lifts_within_1pct_on_95pct": True, "window_mae_below_mechanical": True},
+        "L350H": {"lifts_within_1pct_on_95pct": False, "window_mae_below_mechanical": False},
+    }
+    _write(
+        study / "reports" / "results" / "universal.json",
+        {
+            "machines": machines,
+            "goal": {"per_machine": per_machine, "met": False},
+            "scale_caveat": "CAVEAT-TEXT",
+        },
+    )
+    results = report.collect(study)
+    table = report.universal_table(results)
+    assert list(table.index) == ["L60H", "L350H"]
+    assert table.loc["L350H", "two lifts: MAE kg"] == 640.0
+    assert table.loc["L60H", "from scratch: MAE kg"] == 125.0
+    assert table.loc["L60H", "all logs, fine-tuned: MAE kg"] == 115.0
+    sentence = report.universal_sentence(results)
+    assert "on 1 of 2 machines (L60H; not on L350H)" in sentence and "not met" in sentence
+    section = _index(study).read_text().split('id="beyond"')[1].split("</section>")[0]
+    assert "640" in section and "CAVEAT-TEXT" in section and "L350H" in section

@@ -6,7 +6,7 @@ thesis. ``python -m lib.draws run --seed 7`` copies the project's tracked files 
 reports) to a scratch folder, sets ``seed`` there, runs the whole ``dvc repro`` and keeps only
 the stage results (``reports/results/*.json``: numbers and findings), under
 ``reports/draws/seed-7/`` with a ``draw.json`` saying which code made them. The report stage
-(08) reads every draw there and marks a verdict that differs between draws as draw-dependent,
+(10) reads every draw there and marks a verdict that differs between draws as draw-dependent,
 with each draw's verdict. A draw made from other code than the
 current one is flagged in the report (``draw.json`` holds the source commit).
 

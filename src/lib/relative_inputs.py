@@ -18,6 +18,7 @@ training targets are normalized by each machine's full scale in ``lib.training``
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
@@ -125,9 +126,9 @@ class RelativeScaler:
         return self.inner.transform(self.relative(data))
 
     def with_scales(self, scales: Mapping[str, MachineScale]) -> RelativeScaler:
-        """The same fitted scaler reading more machines (e.g. the target's scale added)."""
+        """A copy of this fitted scaler reading more machines (e.g. the target's scale added)."""
         out = RelativeScaler({**self.scales, **scales}, self.kg_columns, self.pressure_columns)
-        out.inner = self.inner
+        out.inner = copy.deepcopy(self.inner)  # fitting the copy never refits this one
         return out
 
     def state_dict(self) -> dict[str, Any]:

@@ -1377,7 +1377,7 @@ def _figures_html(results: StudyResults, out_dir: Path) -> str:
 
 
 def headline(results: StudyResults, facts: Mapping[str, Any]) -> str:
-    """The study in three Markdown lines (stage 09's summary): verdicts, what produced the page,
+    """The study in three Markdown lines (stage 10's summary): verdicts, what produced the page,
     and the scale of the run."""
     changes = facts.get("git_changes")
     commit = str(facts.get("git_commit", "unknown"))[:12]

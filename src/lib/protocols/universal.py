@@ -175,6 +175,8 @@ def load_fleet(
     estimates_dir = root / dirs["estimates"]
     index = datasets.load_index(decoded_dir)
     names = list(dict.fromkeys(index.machine.astype(str))) if machines is None else machines
+    if len(set(names)) != len(names):
+        raise ValueError(f"machines named twice: {names}")
     if len(names) < 2:
         raise ValueError(f"leave-one-machine-out needs >= 2 machines, the index holds {names}")
     calibrations = json.loads((estimates_dir / mechanics.CALIBRATION_FILE).read_text())
@@ -635,13 +637,18 @@ SCALE_CAVEAT = (
 )
 
 
+def _number(value: Any) -> float | None:
+    """A finite float, or None (a seed sd of one seed, a share of a target without lifts)."""
+    return None if value is None or not np.isfinite(float(value)) else float(value)
+
+
 def _entry(summary: pd.DataFrame, machine: str, budget: str, with_sd: bool) -> dict[str, Any]:
     row = summary.loc[(machine, budget)]
     out: dict[str, Any] = {}
     for key in ("mae_kg", "rer1_pct", "per_lift_within_1pct_fs_pct"):
-        out[key] = metrics.json_ready(row[key])
+        out[key] = _number(row[key])
         if with_sd:
-            out[f"{key}_sd"] = metrics.json_ready(row[f"{key}_sd"])
+            out[f"{key}_sd"] = _number(row[f"{key}_sd"])
     return out
 
 
