@@ -308,3 +308,41 @@ def test_scaling_figure_draws_seeds_their_mean_per_share_and_baselines() -> None
     np.testing.assert_allclose(y, [310.0, 255.0])
     assert any(np.allclose(ln.get_ydata(), 280.0) for ln in mae_ax.lines)  # the baseline
     figures.plt.close(fig)
+
+
+def test_error_against_size_one_line_per_budget_machines_named_on_top() -> None:
+    """Each budget is one line per panel in size order, references dashed, every machine named
+    on the top axis and every line (and both goal lines) in the one legend below the panels."""
+    rows = [
+        {
+            "machine": name,
+            "budget": budget,
+            "full_scale_kg": fs,
+            "mae_fs_pct": 1.5 + i,
+            "mae_fs_pct_sd": 0.1,
+            "per_lift_within_1pct_fs_pct": 80.0 - i,
+            "per_lift_within_1pct_fs_pct_sd": np.nan,
+        }
+        for name, fs in (("big", 30_000.0), ("small", 7_600.0))
+        for i, budget in enumerate(("two_lift", "mechanical"))
+    ]
+    fig = figures.error_against_size(
+        pd.DataFrame(rows),
+        ["two_lift", "mechanical", "absent"],
+        {"two_lift": "2 lifts"},
+        references=["mechanical"],
+    )
+    ax, bx = fig.axes[:2]
+    lines = [bars.lines[0] for bars in ax.containers]  # each errorbar's data line
+    assert [list(line.get_xdata()) for line in lines] == [[7_600.0, 30_000.0]] * 2
+    assert [line.get_linestyle() for line in lines] == ["-", "--"]
+    tops = [top for axis in (ax, bx) for top in axis.child_axes]  # the secondary x axes
+    assert [[t.get_text() for t in a.get_xticklabels()] for a in tops] == [["small", "big"]] * 2
+    (legend,) = fig.legends
+    assert [t.get_text() for t in legend.get_texts()] == [
+        "1 % of full scale",
+        "2 lifts",
+        "mechanical",
+        "goal: 95 % of lifts",
+    ]
+    figures.plt.close(fig)

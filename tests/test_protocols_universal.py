@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import math
 import re
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -516,6 +517,7 @@ def test_stage_metrics_entries(result: uv.StudyResult, targets: dict[str, uv.Tar
     assert list(out["machines"]) == BY_SIZE
     assert out["seeds"] == list(STUDY.seeds) and out["payload_counts"] == [1]
     assert out["goal"] == result.goal()
+    assert out["scale_caveat"] == uv.scale_caveat(STUDY)
     s = result.summary()
     keys = ("mae_kg", "rer1_pct", "per_lift_within_1pct_fs_pct")
     for m, entry in out["machines"].items():
@@ -618,6 +620,24 @@ def test_goal_met_only_when_every_machine_meets_both() -> None:
         "window_mae_below_mechanical": False,
     }
     assert "not met" in uv.summary_markdown(missed)
+
+
+def test_scale_caveat_states_this_runs_settings() -> None:
+    """The caveat's numbers are the run's own: width, window caps, epochs, seeds and stride."""
+    text = uv.scale_caveat(STUDY)
+    assert "0.02 of the thesis's layer widths" in text and "at most 128 windows" in text
+    assert "mean of 2 seeds (a rough spread)" in text and "th usable sample" not in text
+    full = replace(
+        STUDY,
+        config=models.RegressorConfig(width=1.0),
+        general=replace(FAST, max_train_windows=None, epochs=40),
+        seeds=tuple(range(5)),
+        lift_stride=4,
+    )
+    text = uv.scale_caveat(full)
+    assert "at the thesis's widths" in text and "every training window per epoch" in text
+    assert "at most 40 epochs" in text and "mean of 5 seeds;" in text and "(a rough" not in text
+    assert "every 4th usable sample" in text
 
 
 def test_labels_and_budgets() -> None:

@@ -859,11 +859,11 @@ def test_universal_section_shows_the_eight_row_table_and_where_it_holds(study: P
             "all": {"mae_kg": mae - 5.0},
             "scratch": {"mae_kg": mae + 5.0},
         }
-        for name, fs, mae, share in (("L60H", 7600.0, 120.0, 96.0), ("L350H", 30500.0, 640.0, 70.0))
+        for name, fs, mae, share in (("L350H", 30500.0, 640.0, 70.0), ("L60H", 7600.0, 120.0, 96.0))
     }
     per_machine = {
-        "L60H": {"lifts_within_1pct_on_95pct": True, "window_mae_below_mechanical": True},
         "L350H": {"lifts_within_1pct_on_95pct": False, "window_mae_below_mechanical": False},
+        "L60H": {"lifts_within_1pct_on_95pct": True, "window_mae_below_mechanical": True},
     }
     _write(
         study / "reports" / "results" / "universal.json",
@@ -875,11 +875,12 @@ def test_universal_section_shows_the_eight_row_table_and_where_it_holds(study: P
     )
     results = report.collect(study)
     table = report.universal_table(results)
-    assert list(table.index) == ["L60H", "L350H"]
+    assert list(table.index) == ["L60H", "L350H"]  # smallest first, whatever the file's order
     assert table.loc["L350H", "two lifts: MAE kg"] == 640.0
     assert table.loc["L60H", "from scratch: MAE kg"] == 125.0
     assert table.loc["L60H", "all logs, fine-tuned: MAE kg"] == 115.0
     sentence = report.universal_sentence(results)
     assert "on 1 of 2 machines (L60H; not on L350H)" in sentence and "not met" in sentence
+    assert "from 70 to 96 %" in sentence and "share on 1 of 2 (L350H)" in sentence
     section = _index(study).read_text().split('id="beyond"')[1].split("</section>")[0]
     assert "640" in section and "CAVEAT-TEXT" in section and "L350H" in section

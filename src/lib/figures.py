@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Protocol
 
 import matplotlib.pyplot as plt
+import matplotlib.ticker as mticker
 import numpy as np
 import pandas as pd
 
@@ -723,7 +724,7 @@ def error_against_size(
     FS against each target's full-scale load, one line per adaptation budget (mean, seed sd as
     bars), ``references`` dashed. ``table``: one row per (machine, budget) with full_scale_kg,
     mae_fs_pct(_sd), per_lift_within_1pct_fs_pct(_sd)."""
-    fig, (ax, bx) = plt.subplots(1, 2, figsize=(10.5, 3.9))
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11.0, 4.8))
     for budget in budgets:
         part = table[table.budget == budget].sort_values("full_scale_kg")
         if part.empty:
@@ -741,16 +742,23 @@ def error_against_size(
                 label=labels.get(budget, budget),
                 **style,
             )
+    sizes = table.drop_duplicates("machine").sort_values("full_scale_kg")
     for axis in (ax, bx):
         axis.set_xscale("log")
         axis.set_xlabel("target machine's full-scale load [kg] (log)")
-    ax.axhline(100.0 * ONE_PCT, color="tab:red", lw=0.8, ls=":")
+        names = axis.secondary_xaxis("top")  # which machine each point is
+        names.xaxis.set_minor_locator(mticker.NullLocator())
+        names.set_xticks(sizes.full_scale_kg, sizes.machine, fontsize=7, rotation=45, ha="left")
+    ax.axhline(100.0 * ONE_PCT, color="tab:red", lw=0.8, ls="-.", label="1 % of full scale")
     ax.set_ylabel("window MAE [% of full scale]")
     ax.set_title("Per window (test logs)", fontsize=10)
     bx.axhline(95.0, color="tab:red", lw=0.8, ls=":", label="goal: 95 % of lifts")
     bx.set_ylabel("lifts within ±1 % FS [%]")
     bx.set_title("Per lift (test logs)", fontsize=10)
-    bx.legend(fontsize=7, loc="lower left")
+    legend = dict(zip(*reversed(ax.get_legend_handles_labels()), strict=True))
+    legend.update(zip(*reversed(bx.get_legend_handles_labels()), strict=True))
+    texts, handles = list(legend), list(legend.values())
+    fig.legend(handles, texts, fontsize=8, loc="lower center", ncol=4, frameon=False)
     fig.suptitle("Leave one machine out: error against machine size", fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0.0, 0.12, 1.0, 1.0))  # room for the legend below the panels
     return fig

@@ -534,6 +534,7 @@ def _beyond_html(results: StudyResults, out_dir: Path) -> str:
 
 
 UNIVERSAL_STAGE = "universal"  # leave one machine out (09): the universal claim, tested
+_LIFT_SHARE = "per_lift_within_1pct_fs_pct"
 UNIVERSAL_COLUMNS: Mapping[tuple[str, str], str] = {  # (budget, key) -> column of the table
     ("two_lift", "mae_kg"): "two lifts: MAE kg",
     ("two_lift", "per_lift_within_1pct_fs_pct"): "two lifts: lifts within ±1 % FS %",
@@ -559,7 +560,13 @@ def universal_table(results: StudyResults) -> pd.DataFrame | None:
         rows[name] = row
     table = pd.DataFrame.from_dict(rows, orient="index")
     table.index.name = "target machine"
-    return table
+    size = pd.to_numeric(table["full scale kg"], errors="coerce")
+    return table.loc[size.sort_values(kind="stable").index].map(_rounded)
+
+
+def _rounded(value: Any) -> Any:
+    """kg and % to one decimal: the table's numbers carry no more than the seeds support."""
+    return round(value, 1) if isinstance(value, float) else value
 
 
 def universal_sentence(results: StudyResults) -> str:
@@ -570,6 +577,7 @@ def universal_sentence(results: StudyResults) -> str:
     per = goal.get("per_machine", {})
     if not per:
         return f"Stage {UNIVERSAL_STAGE}: {NOT_REPORTED}."
+    per = {m: per[m] for m in _by_size(results, list(per))}
     holds = [m for m, v in per.items() if v.get("window_mae_below_mechanical")]
     lifts_ok = [m for m, v in per.items() if v.get("lifts_within_1pct_on_95pct")]
     share = goal.get("per_lift_within_1pct_fs_goal_pct", 95)
@@ -581,8 +589,39 @@ def universal_sentence(results: StudyResults) -> str:
         f"machines ({below}; not on {not_below}), and weighs at least {share:g} % of the "
         f"test lifts within ±1 % of full scale on {len(lifts_ok)} of {len(per)}"
         + (f" ({', '.join(lifts_ok)})" if lifts_ok else "")
+        + _per_lift_clause(results, list(per))
         + ". The issue's goal (both on every machine) is "
         + ("met." if goal.get("met") else "not met.")
+    )
+
+
+def _by_size(results: StudyResults, machines: list[str]) -> list[str]:
+    """Machine names smallest full scale first (names without a size last, in their order)."""
+
+    def size(name: str) -> float:
+        value = _value(results, UNIVERSAL_STAGE, "machines", name, "full_scale_kg")
+        return value if isinstance(value, float) else float("inf")
+
+    return sorted(machines, key=size)
+
+
+def _per_lift_clause(results: StudyResults, machines: list[str]) -> str:
+    """The two-lift model's share of lifts within ±1 % FS: its range over the machines and
+    where it falls behind the mechanical model's share (empty where the shares are missing)."""
+    pairs = {}
+    for name in machines:
+        model = _value(results, UNIVERSAL_STAGE, "machines", name, "two_lift", _LIFT_SHARE)
+        mech = _value(results, UNIVERSAL_STAGE, "machines", name, "mechanical", _LIFT_SHARE)
+        if isinstance(model, float) and isinstance(mech, float):
+            pairs[name] = (model, mech)
+    if not pairs:
+        return ""
+    shares = [model for model, _ in pairs.values()]
+    behind = [name for name, (model, mech) in pairs.items() if model < mech]
+    return (
+        f"; its share of lifts within ±1 % FS runs from {min(shares):.0f} to {max(shares):.0f} %, "
+        f"and per lift it falls behind the mechanical model's share on {len(behind)} of "
+        f"{len(pairs)}" + (f" ({', '.join(behind)})" if behind else "")
     )
 
 

@@ -532,7 +532,9 @@ def run_study(
         done.append(result)
         if progress is not None:
             progress(f"[{k}/{len(fleet)}] {name} done in {result.seconds:.0f} s")
-    return StudyResult(done, list(settings.seeds), list(settings.payload_counts))
+    return StudyResult(
+        done, list(settings.seeds), list(settings.payload_counts), scale_caveat(settings)
+    )
 
 
 @dataclass
@@ -542,6 +544,7 @@ class StudyResult:
     targets: list[TargetResult]
     seeds: list[int]
     payload_counts: list[int]
+    caveat: str = ""  # what the run's scale may hide (scale_caveat)
     table: pd.DataFrame = field(init=False)  # one row per (machine, budget, seed)
 
     def __post_init__(self) -> None:
@@ -626,15 +629,34 @@ class StudyResult:
         return s
 
 
-SCALE_CAVEAT = (
-    "What the default profile's reduced scale may hide: its networks are a tenth of the "
-    "thesis's widths, the general model sees a few thousand windows per epoch for a few epochs "
-    "and each fine-tuning a few epochs, every model point is the mean of two seeds (a rough "
-    "spread), and windows and lifts are sampled at the windows' stride (4). A full-size general "
-    "model may extrapolate in size differently, the fine-tuning budgets may separate more "
-    "clearly, and stride-1 lifts weigh on four times the samples. The thesis profile "
-    "(profiles/thesis.yaml) runs the same protocol at full scale."
-)
+def _windows(limit: int | None) -> str:
+    return "every training window" if limit is None else f"at most {limit:,} windows"
+
+
+def scale_caveat(settings: StudySettings) -> str:
+    """What this run's scale may hide, from its own settings (the report shows it beside the
+    eight-row table): network width, training budgets, seeds and the lift sampling stride."""
+    g, f, n_seeds = settings.general, settings.finetune, len(settings.seeds)
+    width = float(settings.config.width)
+    parts = [
+        f"the networks are {width:g} of the thesis's layer widths"
+        if width < 1.0
+        else "the networks are at the thesis's widths",
+        f"the general model sees {_windows(g.max_train_windows)} per epoch for at most "
+        f"{g.epochs} epochs and each fine-tuning {_windows(f.max_train_windows)} for at most "
+        f"{f.epochs}",
+        f"every model point is the mean of {n_seeds} seed{'s' if n_seeds != 1 else ''}"
+        + (" (a rough spread)" if n_seeds < 5 else ""),
+    ]
+    if settings.lift_stride > 1:
+        parts.append(f"lifts are weighed on every {settings.lift_stride}th usable sample")
+    return (
+        "What this run's scale may hide: "
+        + "; ".join(parts)
+        + ". A larger general model may extrapolate in size differently and the fine-tuning "
+        "budgets may separate more clearly; profiles/thesis.yaml runs the same protocol at full "
+        "scale."
+    )
 
 
 def _number(value: Any) -> float | None:
@@ -679,7 +701,7 @@ def stage_metrics(result: StudyResult) -> dict[str, Any]:
         "seeds": list(result.seeds),
         "payload_counts": list(result.payload_counts),
         "goal": result.goal(),
-        "scale_caveat": SCALE_CAVEAT,
+        "scale_caveat": result.caveat,
     }
 
 
