@@ -537,9 +537,9 @@ UNIVERSAL_STAGE = "universal"  # leave one machine out (09): the universal claim
 _LIFT_SHARE = "per_lift_within_1pct_fs_pct"
 UNIVERSAL_COLUMNS: Mapping[tuple[str, str], str] = {  # (budget, key) -> column of the table
     ("two_lift", "mae_kg"): "two lifts: MAE kg",
-    ("two_lift", "per_lift_within_1pct_fs_pct"): "two lifts: lifts within ±1 % FS %",
+    ("two_lift", _LIFT_SHARE): "two lifts: lifts within ±1 % FS %",
     ("mechanical", "mae_kg"): "mechanical (04): MAE kg",
-    ("mechanical", "per_lift_within_1pct_fs_pct"): "mechanical (04): lifts within ±1 % FS %",
+    ("mechanical", _LIFT_SHARE): "mechanical (04): lifts within ±1 % FS %",
     ("all", "mae_kg"): "all logs, fine-tuned: MAE kg",
     ("scratch", "mae_kg"): "from scratch: MAE kg",
 }
@@ -561,12 +561,7 @@ def universal_table(results: StudyResults) -> pd.DataFrame | None:
     table = pd.DataFrame.from_dict(rows, orient="index")
     table.index.name = "target machine"
     size = pd.to_numeric(table["full scale kg"], errors="coerce")
-    return table.loc[size.sort_values(kind="stable").index].map(_rounded)
-
-
-def _rounded(value: Any) -> Any:
-    """kg and % to one decimal: the table's numbers carry no more than the seeds support."""
-    return round(value, 1) if isinstance(value, float) else value
+    return table.loc[size.sort_values(kind="stable").index]
 
 
 def universal_sentence(results: StudyResults) -> str:
